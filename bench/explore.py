@@ -40,8 +40,10 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from nbv.config import Camera, load_params  # noqa: E402
-from nbv.explore import Simulator, load_room, make_room, run_episode  # noqa: E402
+from nbv.camera import Camera
+from nbv.config import load_params  # noqa: E402
+from nbv.explore import Simulator, run_episode  # noqa: E402
+from nbv.explore_room import load_room, make_room  # noqa: E402
 from nbv.inputs import CNN_MODELS, MODEL_INPUTS  # noqa: E402
 from nbv.strategies import StrategySkipped, build_strategies, load_network  # noqa: E402
 from nbv.utility import utility_map, utility_map_reference  # noqa: E402
@@ -52,7 +54,7 @@ TARGET_MS = 5.0
 def fixture_room(name: str, params):
     """The room rendered at 80 x 60 pixels (the default field of view) when data/ lacks it."""
     from nbv.render import render_views
-    from nbv.samples import observe_room
+    from nbv.room_volume import observe_room
     from nbv.scenes import build_scene
     from nbv.views import make_view_graph
     from nbv.volume import make_grid, sphere_free_voxels

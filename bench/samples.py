@@ -33,7 +33,8 @@ import numpy as np  # noqa: E402
 from nbv.config import load_params  # noqa: E402
 from nbv.frames import FRAMES_FILE, Frames, read_frames  # noqa: E402
 from nbv.render import render_views  # noqa: E402
-from nbv.samples import build_room_samples, reference_sample, room_volume  # noqa: E402
+from nbv.room_volume import room_volume  # noqa: E402
+from nbv.samples import build_room_samples, reference_sample  # noqa: E402
 from nbv.scenes import build_scene  # noqa: E402
 from nbv.views import make_view_graph  # noqa: E402
 

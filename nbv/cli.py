@@ -44,7 +44,7 @@ def show_sample(args) -> Path:
     from .config import load_params
     from .frames import FRAMES_FILE, read_frames
     from .samplefile import SAMPLES_FILE
-    from .samples import DOME_FILE, read_dome
+    from .room_volume import DOME_FILE, read_dome
     from .viz import sample_png
     from .volume import OCCUPIED, empty_state, integrate, sphere_free_voxels
 

@@ -19,6 +19,9 @@ from typing import Any, Literal
 
 import yaml
 
+from .camera import Camera
+from .names import HANDCRAFTED_STRATEGIES, MODELS
+
 
 class ConfigError(ValueError):
     """A parameter is missing, unknown, of the wrong type or out of range."""
@@ -27,27 +30,6 @@ class ConfigError(ValueError):
 # --------------------------------------------------------------------------- #
 # Sections
 # --------------------------------------------------------------------------- #
-@dataclass(frozen=True)
-class Camera:
-    """OpenCV pinhole intrinsics: pixels, principal point from the top-left corner."""
-
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-
-    def validate(self, key: str) -> None:
-        _positive(self, key, "width", "height", "fx", "fy")
-
-    @property
-    def K(self):
-        import numpy as np
-
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
-
-
 @dataclass(frozen=True)
 class Sphere:
     """The capture sphere of DESIGN.md section 2."""
@@ -75,6 +57,7 @@ class Base:
     voxel_size_m: float
 
     def validate(self, key: str) -> None:
+        _positive(self.camera, f"{key}.camera", "width", "height", "fx", "fy")
         _positive(self, key, "depth_min_m", "depth_max_m", "voxel_size_m")
         if self.depth_min_m >= self.depth_max_m:
             raise ConfigError(f"{key}.depth_min_m: must be below depth_max_m "
@@ -253,7 +236,7 @@ class Train:
     """How the models are trained (``train`` in params.yaml)."""
 
     models: tuple[str, ...]
-    """Models to train, each a name of ``nbv.nets.MODEL_INPUTS``; the DVC foreach list."""
+    """Models to train, each a name of ``nbv.names.MODELS``; the DVC foreach list."""
     epochs: int
     batch_size: int
     batch_size_per_model: dict[str, int]
@@ -281,14 +264,12 @@ class Train:
             raise ConfigError(f"{key}.models: list at least one model")
         if len(set(self.models)) != len(self.models):
             raise ConfigError(f"{key}.models: a model is listed twice: {list(self.models)}")
-        from .inputs import MODEL_INPUTS  # torch-free; imported here to avoid a cycle
-
-        known = ", ".join(MODEL_INPUTS)
+        known = ", ".join(MODELS)
         for m in self.models:
-            if m not in MODEL_INPUTS:
+            if m not in MODELS:
                 raise ConfigError(f"{key}.models: unknown model {m!r} (known: {known})")
         for m, b in self.batch_size_per_model.items():
-            if m not in MODEL_INPUTS:
+            if m not in MODELS:
                 raise ConfigError(f"{key}.batch_size_per_model.{m}: unknown model (known: {known})")
             if b < 1:
                 raise ConfigError(f"{key}.batch_size_per_model.{m}: must be >= 1, got {b}")
@@ -339,37 +320,29 @@ class Evaluate:
 class Explore:
     """The exploration benchmark (DESIGN.md section 10)."""
 
-    HANDCRAFTED: typing.ClassVar[tuple[str, ...]] = (
-        "Random", "BaseGain", "BaseGainRec", "Count", "OracleDepth", "OracleDepth2",
-        "OracleDepth3", "CombGain")
-    """Strategies that need no trained model (CombGain needs CNNDepth's checkpoint)."""
-
     rooms: tuple[str, ...]
     """Rooms held out for exploration: never in the dataset."""
-    starts: tuple[int, ...] = (32, 43, 140, 144, 45)
+    starts: tuple[int, ...]
     """Start views of every run (DESIGN.md section 10: horizontal, about 72 degrees apart);
     each must be a view id of the room's sphere (checked at run time)."""
-    steps: int = 150
+    steps: int
     """Moves per run; coverage is recorded after the start view and after every move."""
-    strategies: tuple[str, ...] = (
-        "Random", "BaseGain", "BaseGainRec", "Count", "OracleDepth", "OracleDepth2",
-        "OracleDepth3", "CombGain", "CNNDepth", "CNNUtility", "CNN2D", "CNN2DScaled", "CNN4D",
-        "CNN5D", "MLP2D", "MLP4D", "MLP5D", "MLP2DScaled")
-    """Strategies to run: HANDCRAFTED names and model names (models/<name>/model.pt)."""
-    count_pixel_stride: int = 8
+    strategies: tuple[str, ...]
+    """Strategies to run: ``nbv.names.HANDCRAFTED_STRATEGIES`` and model names (models/<name>/model.pt)."""
+    count_pixel_stride: int
     """Count casts the depth camera's pixel rays at rows/columns 0, s, 2s, ... of the image."""
-    combgain_ray_stride: int = 2
+    combgain_ray_stride: int
     """CombGain's entropy gain walks every s-th row and column of the utility-map rays."""
-    combgain_cnn_weight: float = 0.1
+    combgain_cnn_weight: float
     """CombGain = gain / best gain + this weight * CNNDepth's probability: CNNDepth decides
     between directions whose gains are within this share of the best."""
-    early_step: int = 30
+    early_step: int
     """The step at which findings compare "early" exploration speed."""
-    close_margin: float = 0.02
+    close_margin: float
     """Two final coverages within this margin count as "close" in the findings."""
-    approach_ratio: float = 0.9
+    approach_ratio: float
     """A final coverage at least this share of OracleDepth2's "approaches" it (findings)."""
-    jobs: int = 1
+    jobs: int
     """Worker processes over (room, start) runs (fork); 1 = in-process. Results do not
     depend on it; decision timings are only comparable at 1."""
 
@@ -388,9 +361,7 @@ class Explore:
         if len(set(self.strategies)) != len(self.strategies):
             raise ConfigError(f"{key}.strategies: a strategy is listed twice: "
                               f"{list(self.strategies)}")
-        from .inputs import MODEL_INPUTS  # torch-free; imported here to avoid a cycle
-
-        known = (*self.HANDCRAFTED, *MODEL_INPUTS)
+        known = (*HANDCRAFTED_STRATEGIES, *MODELS)
         for name in self.strategies:
             if name not in known:
                 raise ConfigError(f"{key}.strategies: unknown strategy {name!r} "

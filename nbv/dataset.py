@@ -35,7 +35,8 @@ from .config import ConfigError
 from .config import Dataset as DatasetConfig
 from .io import write_json
 from .samplefile import SAMPLES_FILE, SamplesError, read_samples
-from .shards import DIRECTIONS, SCHEMA, SHARD_SCHEMA, SPLITS, write_shard
+from .names import DIRECTIONS
+from .shards import SCHEMA, SHARD_SCHEMA, SPLITS, write_shard
 
 MANIFEST_FILE = "manifest.json"
 LIGHT_KEYS = ("view", "level", "level_index", "combination", "history", "gains", "label",

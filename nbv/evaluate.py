@@ -23,8 +23,8 @@ import numpy as np
 from .config import ConfigError
 from .config import Evaluate as EvaluateConfig
 from .io import atomic_path
+from .names import DIRECTIONS
 
-DIRECTIONS = ("up", "down", "left", "right")
 
 # The paper's Table 1 (test set): recall up, down, left, right; average precision,
 # recall, F1. CNN rows as DESIGN.md section 9, MLP rows from the paper's table.

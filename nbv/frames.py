@@ -30,7 +30,7 @@ import h5py
 import numpy as np
 
 from . import __version__
-from .config import Camera
+from .camera import Camera
 from .io import atomic_path
 from .views import ViewGraph
 

@@ -21,24 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .names import CNN_MODELS, MLP_MODELS, MODEL_INPUTS  # noqa: F401  (re-exported)
 from .utility import INPUT_SIZE, triangle_masks
-
-# Channel recipes: names of the per-sample arrays each model reads, in order.
-# "utility4" expands to the four triangle partitions of the utility input.
-MODEL_INPUTS: dict[str, tuple[str, ...]] = {
-    "CNNDepth": ("depth",),
-    "CNNUtility": ("utility",),
-    "CNN2D": ("depth", "utility"),
-    "CNN2DScaled": ("scaled_depth", "utility"),
-    "CNN4D": ("utility4",),
-    "CNN5D": ("depth", "utility4"),
-    "MLP2D": ("depth", "utility"),
-    "MLP4D": ("utility4",),
-    "MLP5D": ("depth", "utility4"),
-    "MLP2DScaled": ("scaled_depth", "utility"),
-}
-CNN_MODELS = tuple(m for m in MODEL_INPUTS if m.startswith("CNN"))
-MLP_MODELS = tuple(m for m in MODEL_INPUTS if m.startswith("MLP"))
 
 
 def n_channels(model: str) -> int:

@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from .io import atomic_path
-from .shards import ATTRS, DIRECTIONS, ShardError, check_shard, read_shard
+from .names import DIRECTIONS
+from .shards import ATTRS, ShardError, check_shard, read_shard
 
 SUMMARY_KEYS = ("label", "room", "view", "level", "n_tied", "gains")
 ARROWS = {0: (0, -1), 1: (0, 1), 2: (-1, 0), 3: (1, 0)}  # image (dx, dy): up is -y

@@ -19,7 +19,7 @@ from typing import Protocol
 import numpy as np
 import trimesh
 
-from .config import Camera
+from .camera import Camera
 
 BACKENDS = ("open3d", "pyrender")
 
@@ -41,14 +41,6 @@ def raycasting_scene(mesh: trimesh.Trimesh):
     return scene
 
 
-def pixel_rays_cam(camera: Camera) -> np.ndarray:
-    """(H, W, 3) float64 camera-frame ray directions through pixel centres, z = 1."""
-    u = (np.arange(camera.width) + 0.5 - camera.cx) / camera.fx
-    v = (np.arange(camera.height) + 0.5 - camera.cy) / camera.fy
-    uu, vv = np.meshgrid(u, v)
-    return np.stack([uu, vv, np.ones_like(uu)], axis=2)
-
-
 def clip_depth(depth_m: np.ndarray, depth_min_m: float, depth_max_m: float) -> np.ndarray:
     """Sensor model: float32 z-depth with 0 outside [depth_min_m, depth_max_m] or non-finite."""
     d = np.asarray(depth_m, dtype=np.float32)
@@ -65,7 +57,7 @@ class Open3DRenderer:
         self.camera = camera
         self.depth_min_m, self.depth_max_m = depth_min_m, depth_max_m
         self.nthreads = nthreads
-        self._dirs_cam = pixel_rays_cam(camera).reshape(-1, 3).astype(np.float32)
+        self._dirs_cam = camera.pixel_rays().reshape(-1, 3).astype(np.float32)
         self._rays = np.empty((len(self._dirs_cam), 6), dtype=np.float32)
 
     def render(self, T_world_cam: np.ndarray) -> np.ndarray:
@@ -152,20 +144,21 @@ def make_renderer(mesh: trimesh.Trimesh, camera: Camera, depth_min_m: float, dep
 # --------------------------------------------------------------------------- #
 # Rendering every view of a room, optionally over worker processes
 # --------------------------------------------------------------------------- #
-_WORKER: dict = {}
+_RENDERERS: dict = {}
 
 
-def _worker_init(mesh_vertices, mesh_faces, camera, depth_min_m, depth_max_m, backend,
-                 platform, nthreads):
-    mesh = trimesh.Trimesh(vertices=mesh_vertices, faces=mesh_faces, process=False)
-    _WORKER["renderer"] = make_renderer(mesh, camera, depth_min_m, depth_max_m, backend,
-                                        platform, nthreads)
-
-
-def _worker_render(job):
-    start, poses = job
-    r = _WORKER["renderer"]
-    return start, np.stack([r.render(T) for T in poses])
+def _render_chunk(shared: dict, job) -> np.ndarray:
+    """Depth of one chunk of poses; a worker builds its renderer for ``shared`` once
+    (a spawned worker holds one ``shared`` for its whole life)."""
+    key = id(shared)
+    if key not in _RENDERERS:
+        _RENDERERS.clear()
+        mesh = trimesh.Trimesh(vertices=shared["vertices"], faces=shared["faces"], process=False)
+        _RENDERERS[key] = make_renderer(mesh, shared["camera"], shared["depth_min_m"],
+                                        shared["depth_max_m"], shared["backend"],
+                                        shared["platform"], nthreads=1)
+    r = _RENDERERS[key]
+    return np.stack([r.render(T) for T in job])
 
 
 def render_views(mesh: trimesh.Trimesh, T_world_cam: np.ndarray, camera: Camera,
@@ -190,17 +183,17 @@ def render_views(mesh: trimesh.Trimesh, T_world_cam: np.ndarray, camera: Camera,
             out[i] = r.render(pose)
             bar.update(1)
     else:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
+        from .runner import map_chunks
 
         chunk = 16
-        work = [(s, T[s:s + chunk]) for s in range(0, len(T), chunk)]
-        init = (np.asarray(mesh.vertices), np.asarray(mesh.faces), camera, depth_min_m,
-                depth_max_m, backend, pyrender_platform, 1)
-        with ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn"),
-                                 initializer=_worker_init, initargs=init) as pool:
-            for start, depth in pool.map(_worker_render, work):
-                out[start:start + len(depth)] = depth
-                bar.update(len(depth))
+        starts = range(0, len(T), chunk)
+        shared = {"vertices": np.asarray(mesh.vertices), "faces": np.asarray(mesh.faces),
+                  "camera": camera, "depth_min_m": depth_min_m, "depth_max_m": depth_max_m,
+                  "backend": backend, "platform": pyrender_platform}
+        parts = map_chunks(_render_chunk, shared, [T[s:s + chunk] for s in starts], jobs,
+                           progress=lambda i: bar.update(min(chunk, len(T) - starts[i])),
+                           start_method="spawn")
+        for s, depth in zip(starts, parts):
+            out[s:s + len(depth)] = depth
     bar.close()
     return out

@@ -26,17 +26,17 @@ import itertools
 import math
 import zlib
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
-from .config import Camera
+from .camera import Camera
 from .oracle import gains_from_bits, label_from_gains, lookahead_frames
 from .samplefile import MAX_HISTORY
 from .utility import (ViewRays, resize_input, scaled_depth_input, utility_input,
                       utility_map_reference)
-from .volume import (OCCUPIED, FrameObservations, Grid, empty_state, integrate, observe_lists,
-                     pack_observations)
+from .room_volume import RoomVolume
+from .runner import map_chunks
+from .volume import OCCUPIED, FrameObservations, Grid, empty_state, integrate
 
 
 def room_seed(seed: int, room: str) -> list[int]:
@@ -162,90 +162,6 @@ def concat(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
-# --------------------------------------------------------------------------- #
-# Running the work: in-process, local worker processes, or a Dask cluster
-# --------------------------------------------------------------------------- #
-_SHARED: dict = {}
-
-
-def _call_shared(args):
-    fn, chunk = args
-    return fn(_SHARED["data"], chunk)
-
-
-def map_chunks(fn: Callable, shared, chunks: list, jobs: int = 1, scheduler: str | None = None,
-               progress: Callable[[int], None] | None = None) -> list:
-    """[fn(shared, chunk) for chunk in chunks], in order, in this process, over
-    ``jobs`` forked workers (``shared`` is inherited, not pickled), or on the Dask
-    scheduler at ``scheduler`` (``shared`` is scattered to every worker once).
-    ``progress(i)`` is called as chunk i finishes."""
-    tick = progress or (lambda i: None)
-    if scheduler:
-        from dask.distributed import Client
-
-        with Client(scheduler) as client:
-            data = client.scatter(shared, broadcast=True)
-            futures = client.map(fn, [data] * len(chunks), chunks, pure=False)
-            out = []
-            for i, fut in enumerate(futures):
-                out.append(fut.result())
-                tick(i)
-            return out
-    if jobs <= 1:
-        out = []
-        for i, chunk in enumerate(chunks):
-            out.append(fn(shared, chunk))
-            tick(i)
-        return out
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
-    _SHARED["data"] = shared
-    try:
-        with ProcessPoolExecutor(jobs, mp_context=mp.get_context("fork")) as pool:
-            out = []
-            for i, res in enumerate(pool.map(_call_shared, [(fn, c) for c in chunks])):
-                out.append(res)
-                tick(i)
-            return out
-    finally:
-        _SHARED.clear()
-
-
-def _observe_chunk(shared: dict | None, task: dict) -> tuple[list, list]:
-    data = task if shared is None else shared
-    return observe_lists(data["grid"], data["depth_m"], data["T_world_cam"], data["camera"],
-                         data["depth_max_m"], data["pixel_stride"], task["frames"])
-
-
-def observe_room(grid: Grid, depth_m: np.ndarray, T_world_cam: np.ndarray, camera: Camera,
-                 depth_max_m: float, pixel_stride: int, sphere_free: np.ndarray, jobs: int = 1,
-                 scheduler: str | None = None, progress: bool = False,
-                 chunk: int = 32) -> FrameObservations:
-    """Every frame's observation, spread like ``map_chunks``. On a Dask cluster each
-    task carries only its own frames' depth."""
-    from tqdm import tqdm
-
-    n = len(depth_m)
-    groups = [list(range(s, min(n, s + chunk))) for s in range(0, n, chunk)]
-    common = {"grid": grid, "camera": camera, "depth_max_m": depth_max_m,
-              "pixel_stride": pixel_stride}
-    if scheduler:
-        shared = None
-        tasks = [{**common, "frames": g, "depth_m": {f: depth_m[f] for f in g},
-                  "T_world_cam": {f: T_world_cam[f] for f in g}} for g in groups]
-    else:
-        shared = {**common, "depth_m": depth_m, "T_world_cam": T_world_cam}
-        tasks = [{"frames": g} for g in groups]
-    with tqdm(total=n, desc="observe frames", unit="frame", disable=not progress,
-              mininterval=1.0) as bar:
-        parts = map_chunks(_observe_chunk, shared, tasks, jobs, scheduler,
-                           progress=lambda i: bar.update(len(groups[i])))
-    free = [x for p in parts for x in p[0]]
-    occ = [x for p in parts for x in p[1]]
-    return pack_observations(grid, free, occ, sphere_free)
-
-
 def room_samples(ctx: RoomContext, jobs: int = 1, scheduler: str | None = None,
                  progress: bool = False, chunk: int = 8) -> dict[str, np.ndarray]:
     """Every sample of a room (all views), per-sample arrays in view order."""
@@ -295,35 +211,6 @@ def reference_sample(depth_m: np.ndarray, T_world_cam: np.ndarray, camera: Camer
 # --------------------------------------------------------------------------- #
 # One room, end to end
 # --------------------------------------------------------------------------- #
-@dataclass(frozen=True)
-class RoomVolume:
-    """A room's grid, free sphere and per-frame observations."""
-
-    grid: Grid
-    sphere_free: np.ndarray
-    obs: FrameObservations
-
-
-def room_volume(frames, bounds_m: np.ndarray, base, cfg, progress: bool = False) -> RoomVolume:
-    """Build the grid of a room and observe every frame once.
-
-    Args:
-        frames: ``nbv.frames.Frames`` of the room.
-        bounds_m: (2, 3) mesh bounds.
-        base, cfg: the ``base`` and ``samples`` sections of params.yaml.
-    """
-    from .volume import make_grid, sphere_free_voxels
-
-    centre = np.asarray(frames.attrs["centre_m"], dtype=np.float64)
-    grid = make_grid(bounds_m, centre, base.sphere.radius_m, base.depth_max_m, frames.camera,
-                     base.voxel_size_m, cfg.max_grid_voxels)
-    sphere = sphere_free_voxels(grid, centre, base.sphere.radius_m, cfg.free_margin_m)
-    obs = observe_room(grid, frames.depth_m, frames.graph.T_world_cam, frames.camera,
-                       base.depth_max_m, cfg.pixel_stride, sphere, cfg.jobs, cfg.scheduler,
-                       progress)
-    return RoomVolume(grid=grid, sphere_free=sphere, obs=obs)
-
-
 def build_room_samples(room: str, frames, vol: RoomVolume, base, cfg,
                        progress: bool = False) -> dict[str, np.ndarray]:
     """Every array of the room's samples file (``nbv.samplefile`` schema)."""
@@ -342,7 +229,7 @@ def build_room_samples(room: str, frames, vol: RoomVolume, base, cfg,
 
 def summarise(arrays: dict[str, np.ndarray], vol: RoomVolume) -> dict:
     """Counts for people and ``dvc metrics``: samples, per class, ties, all-zero, dome."""
-    from .views import DIRECTIONS
+    from .names import DIRECTIONS
     from .volume import dome_surface
 
     labels = arrays["label"][~arrays["all_zero"]]
@@ -355,32 +242,3 @@ def summarise(arrays: dict[str, np.ndarray], vol: RoomVolume) -> dict:
             "grid_shape": list(vol.grid.shape)}
 
 
-DOME_FILE = "dome.npz"
-
-
-def write_dome(path, vol: RoomVolume) -> None:
-    """The room's grid and dome surface (what 100% coverage means), for the
-    exploration benchmark and the pictures: ``origin_index``, ``shape``,
-    ``voxel_size_m``, ``surface`` (sorted flat voxel indices)."""
-    from .io import atomic_path
-    from .volume import dome_surface
-
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as f:
-            np.savez_compressed(f, origin_index=vol.grid.origin_index,
-                                shape=np.array(vol.grid.shape), voxel_size_m=vol.grid.voxel_size_m,
-                                surface=dome_surface(vol.obs).astype(np.int32))
-
-
-def read_dome(path) -> tuple[Grid, np.ndarray]:
-    """(grid, dome surface flat indices) written by ``write_dome``."""
-    from pathlib import Path
-
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: dome file not found (run the samples stage)")
-    with np.load(path) as z:
-        grid = Grid(origin_index=z["origin_index"].astype(np.int64),
-                    shape=tuple(int(x) for x in z["shape"]),
-                    voxel_size_m=float(z["voxel_size_m"]))
-        return grid, z["surface"].astype(np.int64)

@@ -30,12 +30,12 @@ import numpy as np
 
 from . import __version__
 from .io import atomic_path
+from .names import DIRECTIONS  # noqa: F401  (label order of the schema)
 from .samplefile import MAX_HISTORY
 from .utility import INPUT_SIZE, MAP_H, MAP_W
 
 SHARD_SCHEMA = "nbv-shard/1"
 SPLITS = ("train", "val", "test")
-DIRECTIONS = ("up", "down", "left", "right")
 CHUNK_ROWS = 256
 GZIP_LEVEL = 6
 COMPRESSIONS = ("none", "lzf", "gzip")

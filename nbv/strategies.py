@@ -1,6 +1,6 @@
 """Next-best-view strategies of the exploration benchmark (DESIGN.md section 10).
 
-A strategy scores the four directions (up, down, left, right, ``nbv.views.DIRECTIONS``)
+A strategy scores the four directions (up, down, left, right, ``nbv.names.DIRECTIONS``)
 at the current view from the current voxel state; higher is better. The simulator
 (``nbv.explore``) ranks the directions by score (ties: the first of up, down, left,
 right) and takes the best one whose move exists. Every strategy scores all four
@@ -61,7 +61,7 @@ from .views import NO_MOVE
 from .volume import _max_steps, _traverse
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .explore import ExploreRoom
+    from .explore_room import ExploreRoom
 
 
 class StrategySkipped(Exception):
@@ -125,10 +125,7 @@ def _new_occupied_kernel(state, occ, occ_ptr, frames, stamp, tag):
 def pixel_rays_unit(camera, stride: int) -> np.ndarray:
     """(R, 3) float64 unit camera-frame rays through the pixel centres of rows and
     columns 0, s, 2s, ... (rows first), as the depth camera sees them."""
-    rows = np.arange(0, camera.height, stride)
-    cols = np.arange(0, camera.width, stride)
-    uu, vv = np.meshgrid((cols + 0.5 - camera.cx) / camera.fx, (rows + 0.5 - camera.cy) / camera.fy)
-    d = np.stack([uu.ravel(), vv.ravel(), np.ones(uu.size)], axis=1)
+    d = camera.pixel_rays(stride).reshape(-1, 3)
     return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 

@@ -19,7 +19,7 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from .config import Camera
+from .camera import Camera
 
 MAP_H, MAP_W = 110, 120
 MAP_STEP_DEG = 0.9

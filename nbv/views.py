@@ -28,10 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-DIRECTIONS: tuple[str, ...] = ("up", "down", "left", "right")
-"""Direction names, in label order (label 0 = up, ..., 3 = right)."""
-
-# Camera-frame unit vectors of the four moves, in DIRECTIONS order.
+# Camera-frame unit vectors of the four moves, in nbv.names.DIRECTIONS order.
 _MOVE_AXES_CAM = np.array(
     [[0.0, -1.0, 0.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [1.0, 0.0, 0.0]]
 )

@@ -99,7 +99,7 @@ def sample_png(path: str | Path, depth_m: np.ndarray, utility_map: np.ndarray,
         dome_xy, history_xy: (N, 2) voxel centres (x, y) of the dome's and the
             history's surface; cameras_xy: (K, 2) history camera centres, current first.
     """
-    from .views import DIRECTIONS
+    from .names import DIRECTIONS
 
     plt = _pyplot()
     fig, axes = plt.subplots(1, 4, figsize=(19, 4.6), dpi=100, layout="constrained",

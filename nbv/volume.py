@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .config import Camera
+from .camera import Camera
 
 UNKNOWN, FREE, OCCUPIED = np.uint8(0), np.uint8(1), np.uint8(2)
 SPHERE_FREE_MARGIN_M = 0.05
@@ -143,12 +143,9 @@ def frame_rays(depth_m: np.ndarray, T_world_cam: np.ndarray, camera: Camera,
         depth_m: (R,) float64 measured z-depth, 0 = no return.
     """
     assert depth_m.shape == (camera.height, camera.width), depth_m.shape
-    rows = np.arange(0, camera.height, pixel_stride)
-    cols = np.arange(0, camera.width, pixel_stride)
-    uu, vv = np.meshgrid((cols + 0.5 - camera.cx) / camera.fx, (rows + 0.5 - camera.cy) / camera.fy)
-    d_cam = np.stack([uu.ravel(), vv.ravel(), np.ones(uu.size)], axis=1)
+    d_cam = camera.pixel_rays(pixel_stride).reshape(-1, 3)
     R = np.asarray(T_world_cam)[:3, :3]
-    depth = np.asarray(depth_m, dtype=np.float64)[np.ix_(rows, cols)].ravel()
+    depth = np.asarray(depth_m, dtype=np.float64)[::pixel_stride, ::pixel_stride].ravel()
     return np.asarray(T_world_cam)[:3, 3].astype(np.float64), d_cam @ R.T, depth
 
 
@@ -371,13 +368,23 @@ class FrameObservations:
     def occ_of(self, f: int) -> np.ndarray:
         return self.occ[self.occ_ptr[f]:self.occ_ptr[f + 1]]
 
+    def add(self, state: np.ndarray, f: int) -> np.ndarray:
+        """Integrate frame ``f`` into the flat uint8 ``state``, in place, by the union
+        rule: a voxel any frame saw as a surface is occupied, otherwise free if any
+        frame saw through it (so the order of frames does not matter). Returns the
+        voxels that became occupied (sorted int32 flat indices)."""
+        free = self.free_of(f)
+        state[free] = np.maximum(state[free], FREE)
+        occ = self.occ_of(f)
+        new = occ[state[occ] != OCCUPIED]
+        state[new] = OCCUPIED
+        return new
+
     def state(self, frames) -> np.ndarray:
-        """Flat uint8 state after integrating ``frames`` (union rule)."""
+        """Flat uint8 state after integrating ``frames`` (union rule, ``add``)."""
         state = empty_state(self.grid, self.sphere_free)
         for f in frames:
-            state[self.free_of(f)] = FREE
-        for f in frames:
-            state[self.occ_of(f)] = OCCUPIED
+            self.add(state, f)
         return state
 
     def occupied(self, frames) -> np.ndarray:

@@ -16,7 +16,8 @@ from nbv.config import ConfigError
 from nbv.dataset import DatasetError, build_dataset
 from nbv.io import atomic_dir, write_json
 from nbv.samplefile import SamplesError
-from nbv.shards import DIRECTIONS, SPLITS
+from nbv.names import DIRECTIONS
+from nbv.shards import SPLITS
 
 
 def main(argv=None) -> None:

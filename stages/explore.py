@@ -12,7 +12,8 @@ from pathlib import Path
 from stages._common import params_or_exit, parser
 
 from nbv.config import ConfigError
-from nbv.explore import ExploreError, load_room, run_room, summarise, trajectories
+from nbv.explore import run_room, summarise, trajectories
+from nbv.explore_room import ExploreError, load_room
 from nbv.explore_report import write_report
 from nbv.frames import FramesError
 from nbv.io import atomic_dir

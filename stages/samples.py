@@ -11,7 +11,8 @@ from nbv.config import section_hash
 from nbv.frames import FRAMES_FILE, FramesError, read_frames
 from nbv.io import atomic_dir, write_json
 from nbv.samplefile import SAMPLES_FILE, write_samples
-from nbv.samples import DOME_FILE, build_room_samples, room_volume, summarise, write_dome
+from nbv.room_volume import DOME_FILE, room_volume, write_dome
+from nbv.samples import build_room_samples, summarise
 from nbv.scenes import SceneError, read_scene
 from nbv.volume import VolumeError
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from nbv.config import Camera
+from nbv.camera import Camera
 from nbv.samplefile import MAX_HISTORY, SAMPLES_FILE, write_samples
 from nbv.utility import MAP_H, MAP_W, resize_input, scaled_depth_input
 

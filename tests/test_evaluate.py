@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from nbv.evaluate import (DIRECTIONS, PAPER_TABLE1, accuracy, classification_metrics,
+from nbv.names import DIRECTIONS
+from nbv.evaluate import (PAPER_TABLE1, accuracy, classification_metrics,
                           confusion_matrix, confusion_png, evaluate_model, f1_per_class,
                           markdown_table, precision_per_class, recall_per_class)
 from nbv.train import CheckpointError, train_model

@@ -13,28 +13,40 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+import yaml
 
 from nbv.config import ConfigError, Explore, from_dict
-from nbv.explore import (Simulator, choose_move, make_room, run_episode, run_room, summarise,
-                         trajectories)
+from nbv.explore import Simulator, choose_move, run_episode, run_room, summarise, trajectories
+from nbv.explore_room import make_room
 from nbv.explore_report import findings, write_report
 from nbv.inputs import MODEL_INPUTS, build_inputs
+from nbv.names import HANDCRAFTED_STRATEGIES
 from nbv.oracle import lookahead_frames
 from nbv.render import render_views
-from nbv.samples import RoomContext, observe_room, process_views, view_inputs
+from nbv.room_volume import observe_room
+from nbv.samples import RoomContext, process_views, view_inputs
 from nbv.scenes import build_scene
 from nbv.strategies import (OracleDepth, build_strategies, count_unknown,
                             count_unknown_reference, lookahead, pixel_rays_unit)
 from nbv.utility import utility_map, utility_map_reference
 from nbv.views import ViewGraph, make_view_graph
+
+from .conftest import ROOT
 from nbv.volume import coverage, make_grid, sphere_free_voxels
 
 LEVELS = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
 SEED = 2020
 
 
+def explore_raw() -> dict:
+    """The ``explore`` section of the project's params.yaml, as plain data."""
+    return yaml.safe_load((ROOT / "params.yaml").read_text())["explore"]
+
+
 def explore_cfg(**kw) -> Explore:
-    return Explore(**{"rooms": ("room_002",), "starts": (32, 140, 45), "steps": 30, **kw})
+    """params.yaml's explore section on a small run: room_002, three starts, 30 steps."""
+    return from_dict(Explore, {**explore_raw(), "rooms": ["room_002"], "starts": [32, 140, 45],
+                               "steps": 30, **kw}, "explore")
 
 
 def write_random_checkpoint(folder, name: str, seed: int = 0) -> None:
@@ -278,12 +290,12 @@ def test_missing_and_skipped_models_are_skipped(tmp_path, models_dir):
 ])
 def test_bad_explore_parameters_name_the_key(change, message):
     with pytest.raises(ConfigError, match=message):
-        from_dict(Explore, {"rooms": ["r"], **change}, "explore")
+        from_dict(Explore, {**explore_raw(), "rooms": ["r"], **change}, "explore")
 
 
 def test_explore_defaults_match_params_and_model_names(params):
     assert params.explore.starts == (32, 43, 140, 144, 45) and params.explore.steps == 150
-    assert set(params.explore.strategies) == set(Explore.HANDCRAFTED) | set(MODEL_INPUTS)
+    assert set(params.explore.strategies) == set(HANDCRAFTED_STRATEGIES) | set(MODEL_INPUTS)
 
 
 def test_report_files(fx, tmp_path):
@@ -331,7 +343,7 @@ def test_stage_end_to_end(tmp_path, params, small_camera):
     import yaml
 
     from nbv.frames import FRAMES_FILE, read_frames, write_frames
-    from nbv.samples import DOME_FILE, room_volume, write_dome
+    from nbv.room_volume import DOME_FILE, room_volume, write_dome
     from nbv.scenes import write_scene
     from stages.explore import main
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from nbv.config import Camera
+from nbv.camera import Camera
 from nbv.render import render_views
 from nbv.scenes import build_scene
 from nbv.views import make_view_graph

@@ -4,7 +4,7 @@ import h5py
 import numpy as np
 import pytest
 
-from nbv.config import Camera
+from nbv.camera import Camera
 from nbv.frames import FramesError, read_frames, write_frames
 from nbv.render import make_renderer, render_views
 from nbv.scenes import load_mesh_file

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from nbv.config import Camera
+from nbv.camera import Camera
 from nbv.utility import (base_gains, half_masks, map_angles_deg, map_rays_cam, partition,
                          resize_input, scaled_depth_box, scaled_depth_input, triangle_masks,
                          utility_input)

@@ -5,7 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from nbv.views import DIRECTIONS, NO_MOVE, make_view_graph, outward_rotations
+from nbv.names import DIRECTIONS
+from nbv.views import NO_MOVE, make_view_graph, outward_rotations
 
 from .conftest import CONFORMANCE
 

@@ -1,0 +1,35 @@
+"""Tables of names the whole package shares (a leaf module: imports nothing of ours).
+
+The four move directions, the models and their input channel recipes (DESIGN.md
+section 9; how a recipe becomes arrays is ``nbv.inputs.build_inputs``), and the
+exploration strategies that need no trained model.
+"""
+
+from __future__ import annotations
+
+DIRECTIONS: tuple[str, ...] = ("up", "down", "left", "right")
+"""Move directions on the sphere, in label order (label i = DIRECTIONS[i])."""
+
+MODEL_INPUTS: dict[str, tuple[str, ...]] = {
+    "CNNDepth": ("depth",),
+    "CNNUtility": ("utility",),
+    "CNN2D": ("depth", "utility"),
+    "CNN2DScaled": ("scaled_depth", "utility"),
+    "CNN4D": ("utility4",),
+    "CNN5D": ("depth", "utility4"),
+    "MLP2D": ("depth", "utility"),
+    "MLP4D": ("utility4",),
+    "MLP5D": ("depth", "utility4"),
+    "MLP2DScaled": ("scaled_depth", "utility"),
+}
+"""Channel recipes: the per-sample arrays each model reads, in order; ``utility4``
+is the utility input cut into its four partitions (up, down, left, right)."""
+
+MODELS: tuple[str, ...] = tuple(MODEL_INPUTS)
+CNN_MODELS: tuple[str, ...] = tuple(m for m in MODELS if m.startswith("CNN"))
+MLP_MODELS: tuple[str, ...] = tuple(m for m in MODELS if m.startswith("MLP"))
+
+HANDCRAFTED_STRATEGIES: tuple[str, ...] = (
+    "Random", "BaseGain", "BaseGainRec", "Count", "OracleDepth", "OracleDepth2",
+    "OracleDepth3", "CombGain")
+"""Strategies that need no trained model of their own (CombGain reads CNNDepth's)."""
