@@ -26,7 +26,9 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from nbv.nets import CNN_MODELS, for_inference, make_model, n_channels
+from nbv.inputs import n_channels
+from nbv.names import CNN_MODELS
+from nbv.nets import for_inference, make_model
 
 
 def train_throughput(model: str, batch: int, warmup: int, steps: int, threads: int) -> float:

@@ -14,14 +14,10 @@ Metrics, for the four directions (classes) up, down, left, right:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
 
 import numpy as np
 
-from .config import ConfigError
-from .config import Evaluate as EvaluateConfig
 from .io import atomic_path
 from .names import DIRECTIONS
 
@@ -102,16 +98,17 @@ def classification_metrics(cm: np.ndarray) -> dict[str, float]:
 def evaluate_model(checkpoint, test_data, batch_size: int = 256, device: str = "cpu",
                    weights_path: str | Path | None = None, max_samples: int | None = None,
                    seed: int = 0, progress: bool = False) -> dict:
-    """Metrics of one checkpoint (a path or a loaded ``nbv.train.Checkpoint``) on
-    ``test_data`` (``nbv.train.Data``). Returns the ``classification_metrics`` plus
+    """Metrics of one checkpoint (a path or a loaded ``nbv.checkpoint.Checkpoint``) on
+    ``test_data`` (``nbv.inputs.Data``). Returns the ``classification_metrics`` plus
     ``model``, ``epoch`` (of the checkpoint), ``n_test`` and ``confusion`` (4 x 4 list).
     Raises CheckpointError for a bad checkpoint or a channel mismatch."""
-    from .train import Checkpoint, _subset, build_model, check_channels, load_checkpoint, predict
+    from .checkpoint import Checkpoint, build_model, check_channels, load_checkpoint, predict
+    from .inputs import subset
 
     ckpt = checkpoint if isinstance(checkpoint, Checkpoint) else load_checkpoint(checkpoint)
     check_channels(ckpt, test_data.n_channels)
     model = build_model(ckpt, weights_path, device)
-    idx = _subset(len(test_data), max_samples, np.random.default_rng([seed, 4]))
+    idx = subset(len(test_data), max_samples, np.random.default_rng([seed, 4]))
     pred, true = predict(model, test_data, idx, batch_size, device, progress,
                          desc=f"{ckpt.model} test")
     cm = confusion_matrix(true, pred)

@@ -32,18 +32,16 @@ curve over steps 0..steps normalised to [0, 1]; NextBestPath's AUC).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 
 import numpy as np
 
-from .camera import Camera
 from .config import ConfigError
 from .explore_room import ExploreError, ExploreRoom
 from .strategies import Strategy
 from .names import DIRECTIONS
-from .views import NO_MOVE, ViewGraph
-from .volume import FREE, OCCUPIED, FrameObservations, Grid, empty_state
+from .views import NO_MOVE
+from .volume import empty_state
 
 
 # --------------------------------------------------------------------------- #

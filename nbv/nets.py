@@ -2,8 +2,8 @@
 
 One ``ExHistCNN`` configured by its input channels serves every CNN; the MLP variants
 put a frozen ResNet-101 feature extractor in front of a 4-layer MLP. The input
-channels of each model (``MODEL_INPUTS``, ``build_inputs``) live in the torch-free
-``nbv.inputs`` and are re-exported here.
+channels of each model are ``nbv.names.MODEL_INPUTS`` (built by
+``nbv.inputs.build_inputs``).
 """
 
 from __future__ import annotations
@@ -12,12 +12,11 @@ import copy
 import dataclasses
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 from torch import nn
 
-from .inputs import (CNN_MODELS, MLP_MODELS, MODEL_INPUTS, _recipe, build_inputs,  # noqa: F401
-                     n_channels)
+from .inputs import n_channels, recipe
+from .names import CNN_MODELS, MLP_MODELS
 from .utility import INPUT_SIZE
 
 # --------------------------------------------------------------------------- #
@@ -140,7 +139,7 @@ class ExHistMLP(nn.Module):
 def net_config(model: str) -> NetConfig:
     """The paper's architecture for CNN ``model``."""
     if model not in CNN_MODELS:
-        _recipe(model)  # unknown name: ValueError listing the known ones
+        recipe(model)  # unknown name: ValueError listing the known ones
         raise ValueError(f"{model!r} is an MLP model; use mlp_config / make_model with weights")
     return NetConfig(model=model, in_channels=n_channels(model))
 
@@ -148,7 +147,7 @@ def net_config(model: str) -> NetConfig:
 def mlp_config(model: str, weights_sha256: str, feature_input_size: int = INPUT_SIZE) -> MLPConfig:
     """The MLP architecture for MLP ``model``."""
     if model not in MLP_MODELS:
-        _recipe(model)
+        recipe(model)
         raise ValueError(f"{model!r} is not an MLP model")
     return MLPConfig(model=model, in_channels=n_channels(model), weights_sha256=weights_sha256,
                      feature_input_size=feature_input_size)
@@ -164,7 +163,7 @@ def make_model(model: str, weights_path=None, feature_input_size: int = INPUT_SI
     """
     if model in CNN_MODELS:
         return ExHistCNN(net_config(model))
-    _recipe(model)
+    recipe(model)
     from .io import sha256_file
     from .resnet import ResNetFeatures, load_resnet101, require_weights
 

@@ -10,11 +10,9 @@ chunk), byte-shuffled, compressed (``gzip`` level ``GZIP_LEVEL`` by default; the
 measurement behind the choice is in the docs) and Fletcher-32 checksummed, so a
 flipped byte is an error, not a silently wrong sample. Files are written atomically.
 
-The reader (``ShardDataset``) loads whole datasets into memory (random reads from
-compressed chunks are slow) and builds any model's input channels with
-``nbv.nets.build_inputs``, so the triangular partitions come from ``nbv.utility``,
-exactly as in the exploration code. Importing this module needs h5py and numpy only
-(torch comes with the reader).
+``load_shards`` reads whole shards into memory (random reads from compressed chunks
+are slow); ``nbv.inputs.ShardDataset`` turns them into any model's input channels.
+Importing this module needs h5py and numpy only.
 """
 
 from __future__ import annotations
@@ -30,7 +28,6 @@ import numpy as np
 
 from . import __version__
 from .io import atomic_path
-from .names import DIRECTIONS  # noqa: F401  (label order of the schema)
 from .samplefile import MAX_HISTORY
 from .utility import INPUT_SIZE, MAP_H, MAP_W
 
@@ -101,11 +98,6 @@ ATTRS: dict[str, str] = {
     "code_version": "version of the ``nbv`` package that wrote the file",
 }
 JSON_ATTRS = ("rooms", "levels")
-
-# Channel recipes of nbv.nets.MODEL_INPUTS -> the shard array each one reads.
-_CHANNEL_SOURCE = {"depth": "depth", "scaled_depth": "scaled_depth", "utility": "utility",
-                   "utility4": "utility"}
-
 
 class ShardError(ValueError):
     """A shard is missing, truncated, corrupt or of another schema; or a bad request.
@@ -398,124 +390,3 @@ def check_shard(path: str | Path) -> list[str]:
     except ShardError as exc:
         return [exc.reason]
     return value_problems(arrays, attrs)
-
-
-# --------------------------------------------------------------------------- #
-# Torch dataset
-# --------------------------------------------------------------------------- #
-class ShardDataset:
-    """In-memory samples of some shards, yielding any model's inputs (DESIGN.md §9).
-
-    A map-style torch dataset (``__len__``, ``__getitem__``, ``__getitems__``: what
-    ``torch.utils.data.DataLoader`` calls). It does not subclass
-    ``torch.utils.data.Dataset`` so that importing ``nbv.shards`` (the stage, the
-    inspector, ``nbv.config``) does not import torch; torch and ``nbv.nets`` are
-    imported when a ShardDataset is made.
-
-    ``ds[i]`` is ``(inputs, label)``: a (C, 64, 64) float32 tensor built by
-    ``nbv.nets.build_inputs`` (depth channels in metres / ``depth_max_m``) and an
-    int64 scalar tensor. ``ds.batch(indices)`` builds a whole batch vectorised:
-    ((B, C, 64, 64), (B,)). ``__getitems__`` uses the same path, so a
-    ``torch.utils.data.DataLoader`` with automatic batching builds each batch in a
-    few vectorised operations; ``iter_batches`` skips the DataLoader altogether.
-
-    Only the arrays the model reads are loaded (plus labels and provenance).
-
-    Args:
-        paths: shard files and/or folders of shards.
-        model: a name of ``nbv.nets.MODEL_INPUTS``.
-        depth_max_m: the sensor range the depth channels are divided by.
-    """
-
-    PROVENANCE = ("room", "view", "level", "combination", "gains", "n_tied")
-
-    def __init__(self, paths, model: str, depth_max_m: float):
-        from . import inputs as nets  # channel recipes, torch-free
-
-        if model not in nets.MODEL_INPUTS:
-            raise ShardError(paths, f"unknown model {model!r}; known: "
-                                    f"{', '.join(nets.MODEL_INPUTS)}")
-        self.paths = shard_paths(paths)
-        self.model, self.depth_max_m = model, float(depth_max_m)
-        self.n_channels = nets.n_channels(model)
-        self.sources = tuple(dict.fromkeys(_CHANNEL_SOURCE[c] for c in nets.MODEL_INPUTS[model]))
-        arrays, metas = load_shards(self.paths, [*self.sources, "label", *self.PROVENANCE])
-        self.attrs = metas
-        self._images = {k: arrays.pop(k) for k in self.sources}
-        label = arrays.pop("label")
-        if len(label) and (label.min() < 0 or label.max() > 3):
-            i = int(np.flatnonzero((label < 0) | (label > 3))[0])
-            raise ShardError(self._path_of(i, metas), "label outside 0..3 (run inspect --check)")
-        self.labels = label.astype(np.int64)
-        # One room list across shards: remap each shard's room indices into it.
-        self.rooms: list[str] = []
-        lo = 0
-        for path, meta in zip(self.paths, metas):
-            n = int(meta["n_samples"])
-            names = list(meta["rooms"])
-            rid = arrays["room"][lo:lo + n]
-            if len(rid) and (rid.min() < 0 or rid.max() >= len(names)):
-                raise ShardError(path, "room index outside the 'rooms' attribute "
-                                       "(run inspect --check)")
-            lut = np.array([self._room_id(r) for r in names] or [0], dtype=np.int16)
-            rid[:] = lut[rid]
-            lo += n
-        self.provenance = arrays
-        self._zero = np.zeros((1, INPUT_SIZE, INPUT_SIZE), np.float32)
-
-    def _room_id(self, name: str) -> int:
-        if name not in self.rooms:
-            self.rooms.append(name)
-        return self.rooms.index(name)
-
-    def _path_of(self, i: int, metas) -> Path:
-        ends = np.cumsum([int(m["n_samples"]) for m in metas])
-        return self.paths[int(np.searchsorted(ends, i, side="right"))]
-
-    def __len__(self) -> int:
-        return len(self.labels)
-
-    def class_counts(self) -> np.ndarray:
-        """(4,) int64 samples per class (up, down, left, right)."""
-        return np.bincount(self.labels, minlength=4)
-
-    def inputs(self, indices) -> np.ndarray:
-        """(B, C, 64, 64) float32 numpy inputs of the samples ``indices``."""
-        idx = np.asarray(indices, dtype=np.int64)
-        b = len(idx)
-        get = lambda k: (self._images[k][idx] if k in self._images  # noqa: E731
-                         else np.broadcast_to(self._zero, (b, INPUT_SIZE, INPUT_SIZE)))
-        from .inputs import build_inputs
-
-        return build_inputs(self.model, get("depth"), get("scaled_depth"), get("utility"),
-                            self.depth_max_m)
-
-    def batch(self, indices):
-        """((B, C, 64, 64) float32, (B,) int64) tensors, built vectorised."""
-        import torch
-
-        idx = np.asarray(indices, dtype=np.int64)
-        return torch.from_numpy(self.inputs(idx)), torch.from_numpy(self.labels[idx])
-
-    def __getitem__(self, i: int):
-        import torch
-
-        i = int(i)
-        if not -len(self) <= i < len(self):
-            raise IndexError(f"sample {i} out of range 0..{len(self) - 1}")
-        i %= len(self)
-        x = self.inputs([i])[0]
-        return torch.from_numpy(x), torch.tensor(self.labels[i])
-
-    def __getitems__(self, indices):
-        """A list of (inputs, label) per index, from one vectorised batch (DataLoader)."""
-        x, y = self.batch(indices)
-        return list(zip(x.unbind(0), y.unbind(0)))
-
-    def iter_batches(self, batch_size: int, rng: np.random.Generator | None = None,
-                     drop_last: bool = False):
-        """Yield (inputs, labels) batches; shuffled with ``rng`` if given, else in order."""
-        order = np.arange(len(self)) if rng is None else rng.permutation(len(self))
-        stop = len(order) - (len(order) % batch_size if drop_last else 0)
-        for lo in range(0, stop, batch_size):
-            yield self.batch(order[lo:lo + batch_size])

@@ -47,7 +47,6 @@ decision.
 
 from __future__ import annotations
 
-import json
 import zlib
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -302,12 +301,12 @@ class Learned(Strategy):
     """A trained network (``models/<name>/model.pt``) on the dataset's inputs."""
 
     def __init__(self, name: str, net):
-        from .inputs import MODEL_INPUTS
+        from .inputs import sources
 
         self.name = name
         self.net = net
-        self.recipe = MODEL_INPUTS[name]
-        self.uses_utility_map = any(c.startswith("utility") for c in self.recipe)
+        self.sources = sources(name)
+        self.uses_utility_map = "utility" in self.sources
 
     def inputs(self, view: int, state: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """((1, C, 64, 64) float32 network input, (110, 120) uint8 utility map or None
@@ -316,10 +315,10 @@ class Learned(Strategy):
 
         room = self.room
         umap = self.utility_map(view, state) if self.uses_utility_map else None
-        util = (utility_input(umap) if umap is not None
-                else np.zeros_like(room.depth_input[view]))
-        x = build_inputs(self.name, room.depth_input[view][None],
-                         room.scaled_depth_input[view][None], util[None], room.depth_max_m)
+        arrays = {"depth": room.depth_input[view][None],
+                  "scaled_depth": room.scaled_depth_input[view][None],
+                  "utility": None if umap is None else utility_input(umap)[None]}
+        x = build_inputs(self.name, {k: arrays[k] for k in self.sources}, room.depth_max_m)
         return x, umap
 
     def logits(self, view: int, state: np.ndarray) -> np.ndarray:
@@ -383,23 +382,19 @@ def load_network(models_dir: str | Path, name: str, weights_path=None):
 
     Raises StrategySkipped when the model was skipped by training (``skipped.json``),
     its checkpoint is missing, or an MLP model lacks its ResNet-101 weights;
-    ``nbv.train.CheckpointError`` when a checkpoint exists but is unusable.
+    ``nbv.checkpoint.CheckpointError`` when a checkpoint exists but is unusable.
     """
+    from .checkpoint import CHECKPOINT_FILE, SKIPPED_FILE, ModelSkipped, build_model, load_trained
     from .nets import ExHistCNN, for_inference
     from .resnet import MissingWeights
-    from .train import (CHECKPOINT_FILE, SKIPPED_FILE, CheckpointError, build_model,
-                        load_checkpoint)
 
     folder = Path(models_dir) / name
-    if (folder / SKIPPED_FILE).is_file():
-        reason = json.loads((folder / SKIPPED_FILE).read_text()).get("reason", "")
-        raise StrategySkipped(f"{folder}: skipped by training ({reason})")
-    path = folder / CHECKPOINT_FILE
-    if not path.is_file():
-        raise StrategySkipped(f"{path}: checkpoint not found (train the model)")
-    ckpt = load_checkpoint(path)
-    if ckpt.model != name:
-        raise CheckpointError(f"{path}: holds {ckpt.model}, expected {name}")
+    if not (folder / CHECKPOINT_FILE).is_file() and not (folder / SKIPPED_FILE).is_file():
+        raise StrategySkipped(f"{folder / CHECKPOINT_FILE}: checkpoint not found (train the model)")
+    try:
+        ckpt = load_trained(folder, name)
+    except ModelSkipped as exc:
+        raise StrategySkipped(str(exc)) from None
     try:
         net = build_model(ckpt, weights_path)
     except MissingWeights as exc:
@@ -415,7 +410,7 @@ def build_strategies(names, cfg, models_dir: str | Path | None, weights_path=Non
     ``networks`` already holds a network for the name (tests, benchmarks); CombGain
     needs CNNDepth's. ``cfg`` is the ``explore`` section.
     """
-    from .inputs import MODEL_INPUTS
+    from .names import MODEL_INPUTS
 
     networks = dict(networks or {})
     skipped: dict[str, str] = {}

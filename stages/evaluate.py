@@ -4,7 +4,6 @@ Table 1) in the output folder."""
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
@@ -13,8 +12,9 @@ from stages._common import params_or_exit, parser
 from nbv.evaluate import confusion_png, evaluate_model, markdown_table
 from nbv.io import atomic_dir, write_json
 from nbv.resnet import MissingWeights
-from nbv.train import (CHECKPOINT_FILE, SKIPPED_FILE, CheckpointError, load_checkpoint,
-                       model_seed, open_split, resolve_device)
+from nbv.checkpoint import (CheckpointError, ModelSkipped, load_trained, model_seed,
+                            resolve_device)
+from nbv.inputs import open_split
 
 
 def main(argv=None) -> None:
@@ -33,15 +33,12 @@ def main(argv=None) -> None:
     try:
         device = resolve_device(cfg.device, "evaluate.device")
         for model in tcfg.models:
-            folder = Path(args.models_dir) / model
-            if (folder / SKIPPED_FILE).is_file():
-                skipped = json.loads((folder / SKIPPED_FILE).read_text())
-                results[model] = {"skipped": True, "reason": skipped.get("reason", "")}
-                print(f"{model}: skipped ({skipped.get('reason', '')})")
+            try:
+                ckpt = load_trained(Path(args.models_dir) / model, model)
+            except ModelSkipped as exc:
+                results[model] = {"skipped": True, "reason": str(exc)}
+                print(f"{model}: {exc}")
                 continue
-            ckpt = load_checkpoint(folder / CHECKPOINT_FILE)
-            if ckpt.model != model:
-                raise CheckpointError(f"{ckpt.path}: holds {ckpt.model}, expected {model}")
             data = open_split(args.dataset, "test", model, params.base.depth_max_m)
             r = evaluate_model(ckpt, data, cfg.batch_size, device, tcfg.mlp_weights_path,
                                cfg.max_test_samples, model_seed(params.base.seed, model),

@@ -34,7 +34,7 @@ def main(argv=None) -> None:
     import torch
 
     from nbv.strategies import build_strategies
-    from nbv.train import CheckpointError
+    from nbv.checkpoint import CheckpointError
 
     torch.set_num_threads(1)  # decisions are timed on one core
     t0 = time.perf_counter()

@@ -12,9 +12,11 @@ import sys
 from stages._common import params_or_exit, parser
 
 from nbv.io import atomic_dir
-from nbv.nets import MLP_MODELS
+from nbv.names import MLP_MODELS
 from nbv.resnet import MissingWeights, WeightsError, require_weights
-from nbv.train import model_seed, open_split, train_model, write_skipped
+from nbv.checkpoint import model_seed
+from nbv.inputs import open_split
+from nbv.train import train_model, write_skipped
 
 
 def main(argv=None) -> None:

@@ -10,7 +10,8 @@ from nbv.names import DIRECTIONS
 from nbv.evaluate import (PAPER_TABLE1, accuracy, classification_metrics,
                           confusion_matrix, confusion_png, evaluate_model, f1_per_class,
                           markdown_table, precision_per_class, recall_per_class)
-from nbv.train import CheckpointError, train_model
+from nbv.checkpoint import CheckpointError
+from nbv.train import train_model
 
 from .test_train import config, fake_params, patch_stage, quadrant_data
 

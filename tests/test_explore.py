@@ -19,7 +19,8 @@ from nbv.config import ConfigError, Explore, from_dict
 from nbv.explore import Simulator, choose_move, run_episode, run_room, summarise, trajectories
 from nbv.explore_room import make_room
 from nbv.explore_report import findings, write_report
-from nbv.inputs import MODEL_INPUTS, build_inputs
+from nbv.inputs import build_inputs, sources
+from nbv.names import MODEL_INPUTS
 from nbv.names import HANDCRAFTED_STRATEGIES
 from nbv.oracle import lookahead_frames
 from nbv.render import render_views
@@ -52,7 +53,7 @@ def explore_cfg(**kw) -> Explore:
 def write_random_checkpoint(folder, name: str, seed: int = 0) -> None:
     """A schema-valid checkpoint of a randomly initialised network (not trained)."""
     from nbv.nets import config_to_dict, make_model
-    from nbv.train import CHECKPOINT_FILE, CHECKPOINT_SCHEMA
+    from nbv.checkpoint import CHECKPOINT_FILE, CHECKPOINT_SCHEMA
 
     with torch.random.fork_rng():
         torch.manual_seed(seed)
@@ -259,8 +260,10 @@ def test_learned_strategies_see_the_datasets_inputs(fx, models_dir):
         for strat in strategies:
             strat.reset(room, v, SEED)
             x, umap = strat.inputs(v, sim.state)
-            want = build_inputs(strat.name, stored["depth"][v][None],
-                                stored["scaled_depth"][v][None], out["utility"][s][None], 5.5)
+            arrays = {"depth": stored["depth"][v][None],
+                      "scaled_depth": stored["scaled_depth"][v][None],
+                      "utility": out["utility"][s][None]}
+            want = build_inputs(strat.name, {k: arrays[k] for k in sources(strat.name)}, 5.5)
             np.testing.assert_array_equal(x, want)
             if strat.uses_utility_map:
                 np.testing.assert_array_equal(umap, out["utility_map"][s])

@@ -4,8 +4,10 @@ import numpy as np
 import pytest
 import torch
 
-from nbv.nets import (CNN_MODELS, MLP_MODELS, MODEL_INPUTS, ExHistCNN, ExHistMLP, MLPConfig,
-                      for_inference, make_model, model_from_config, n_channels, net_config)
+from nbv.inputs import n_channels
+from nbv.names import CNN_MODELS, MLP_MODELS, MODEL_INPUTS
+from nbv.nets import (ExHistCNN, ExHistMLP, MLPConfig, for_inference, make_model,
+                      model_from_config, net_config)
 from nbv.resnet import (FEATURE_DIM, MissingWeights, ResNet, ResNetFeatures, WeightsError,
                         load_resnet101, resnet101)
 

@@ -8,8 +8,10 @@ import pytest
 import torch
 
 from nbv.inspect_cmd import main as inspect_main
-from nbv.nets import MODEL_INPUTS, n_channels
-from nbv.shards import (ATTRS, SCHEMA, SHARD_SCHEMA, ShardDataset, ShardError, check_shard,
+from nbv.inputs import n_channels
+from nbv.names import MODEL_INPUTS
+from nbv.inputs import ShardDataset
+from nbv.shards import (ATTRS, SCHEMA, SHARD_SCHEMA, ShardError, check_shard,
                         read_shard, write_shard)
 from nbv.utility import triangle_masks
 

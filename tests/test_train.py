@@ -11,9 +11,11 @@ import torch
 import nbv.train as train_mod
 from nbv.config import ConfigError, from_dict
 from nbv.resnet import resnet101
-from nbv.train import (CHECKPOINT_SCHEMA, ArrayData, CheckpointError, TrainConfig, build_model,
-                       check_channels, find_shards, load_checkpoint, model_seed, predict,
-                       resolve_device, train_model)
+from nbv.checkpoint import (CHECKPOINT_SCHEMA, CheckpointError, build_model, check_channels,
+                            load_checkpoint, model_seed, predict, resolve_device)
+from nbv.config import Train as TrainConfig
+from nbv.inputs import ArrayData, find_shards
+from nbv.train import train_model
 
 torch.set_num_threads(1)
 
@@ -229,7 +231,7 @@ def test_find_shards(tmp_path):
 # The stage, without DVC (params and shards replaced by in-memory stand-ins)
 # --------------------------------------------------------------------------- #
 def fake_params(**train_changes):
-    from nbv.evaluate import EvaluateConfig
+    from nbv.config import Evaluate as EvaluateConfig
 
     return types.SimpleNamespace(
         base=types.SimpleNamespace(seed=2020, depth_max_m=5.5),
