@@ -74,7 +74,7 @@ train:
   num_threads: 0             # CPU threads for torch; 0 = one per core
   max_train_samples: 6000    # seeded random subset of the train split; null = all
   max_val_samples: 1500      # seeded random subset of the val split; null = all
-  mlp_weights_path: null     # torchvision resnet101 ImageNet state dict (.pth); null = skip MLPs
+  mlp_weights_path: null     # resnet101 ImageNet state dict (.pth) | imagenet (download) | null = skip MLPs
   mlp_input_size: 64         # side each channel is resized to before ResNet-101 (64 = as the paper)
 
 evaluate:

@@ -254,7 +254,8 @@ class Train:
     max_val_samples: int | None
     """Validate on a seeded random subset of this many samples (null = the whole split)."""
     mlp_weights_path: str | None
-    """torchvision resnet101 ImageNet state dict for the MLP models (null = skip them)."""
+    """torchvision resnet101 ImageNet state dict for the MLP models: a local .pth file,
+    ``imagenet`` (torchvision's file, downloaded when online) or null (skip them)."""
     mlp_input_size: int
     """Side each 64 x 64 channel is resized to (bilinear) before ResNet-101: 64 = not
     resized (the paper resizes every input to 64 x 64), 224 = ImageNet's resolution."""

@@ -1,14 +1,17 @@
 """A plain ResNet-101 and the frozen per-channel feature extractor of the MLP models.
 
-The network is torchvision's ``resnet101`` re-written here (torchvision is not a
-dependency): Bottleneck blocks [3, 4, 23, 3], stride on the 3 x 3 convolution
+The network is torchvision's ``resnet101`` re-written here. torchvision itself is
+not a dependency: PyPI's torchvision 0.28.0 (the release paired with torch 2.13.0)
+is built against torch's CUDA libraries and does not import beside the CPU build of
+torch the project pins ("operator torchvision::nms does not exist"). The layout: Bottleneck blocks [3, 4, 23, 3], stride on the 3 x 3 convolution
 ("ResNet v1.5"), and torchvision's parameter names, so the state dict file of an
 ImageNet-trained torchvision ``resnet101`` (``resnet101-63fe2227.pth`` or
 ``resnet101-cd907fc2.pth`` from download.pytorch.org/models/, saved with
 ``torch.save(model.state_dict(), path)``) loads with ``strict=True``.
 
-ImageNet weights cannot be downloaded by the pipeline, so the weights are a local file
-the user names in ``params.yaml`` (``train.mlp_weights_path``). Without one the MLP
+The weights are a local file the user names in ``params.yaml``
+(``train.mlp_weights_path``), or ``imagenet``: torchvision's own ImageNet file
+(``IMAGENET_URL``), downloaded into torch's hub cache when the machine is online. Without one the MLP
 models are skipped with :class:`MissingWeights`; they are never run with random
 weights. The only randomly initialised ResNet is the one the tests build to check the
 loader.
@@ -34,9 +37,12 @@ RESNET101_LAYERS = (3, 4, 23, 3)
 FEATURE_DIM = 2048
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
+IMAGENET = "imagenet"
+IMAGENET_URL = "https://download.pytorch.org/models/resnet101-63fe2227.pth"
 WEIGHTS_HELP = ("save torchvision's ImageNet resnet101 state dict (resnet101-63fe2227.pth or "
                 "resnet101-cd907fc2.pth from https://download.pytorch.org/models/) on this "
-                "machine and set train.mlp_weights_path in params.yaml to its path")
+                "machine and set train.mlp_weights_path in params.yaml to its path, or set it to "
+                "'imagenet' to download it on a machine that is online")
 
 
 class MissingWeights(Exception):
@@ -137,10 +143,32 @@ def require_weights(weights_path: str | Path | None, who: str = "the MLP models"
     if weights_path is None:
         raise MissingWeights(f"{who}: skipped: they need ImageNet ResNet-101 weights and "
                              f"train.mlp_weights_path is null; to train them, {WEIGHTS_HELP}")
+    if str(weights_path) == IMAGENET:
+        return imagenet_weights()
     path = Path(weights_path)
     if not path.is_file():
         raise WeightsError(f"{path}: ResNet-101 weights file not found "
                            f"(train.mlp_weights_path); {WEIGHTS_HELP}")
+    return path
+
+
+def imagenet_weights() -> Path:
+    """torchvision's ImageNet resnet101 state dict in torch's hub cache
+    (``$TORCH_HOME/hub/checkpoints``), downloaded once and checked against the hash in
+    its name; WeightsError naming ``train.mlp_weights_path`` when it cannot be fetched."""
+    name = IMAGENET_URL.rsplit("/", 1)[1]
+    path = Path(torch.hub.get_dir()) / "checkpoints" / name
+    if path.is_file():
+        return path
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        torch.hub.download_url_to_file(IMAGENET_URL, str(path),
+                                       hash_prefix=name.rsplit("-", 1)[1].split(".")[0],
+                                       progress=True)
+    except Exception as exc:  # noqa: BLE001 - offline, refused, truncated: one message
+        raise WeightsError(f"train.mlp_weights_path: 'imagenet' downloads {IMAGENET_URL}, "
+                           f"which failed on this machine ({type(exc).__name__}: {exc}); "
+                           "download the file where you can and give its path instead") from None
     return path
 
 

@@ -57,7 +57,7 @@ import numpy as np
 from .oracle import NO_GAIN, lookahead_frames
 from .utility import base_gains, map_rays_cam, utility_input, utility_map
 from .views import NO_MOVE
-from .volume import _max_steps, _traverse
+from .volume import max_steps, traverse
 
 if TYPE_CHECKING:  # pragma: no cover
     from .explore_room import ExploreRoom
@@ -77,7 +77,7 @@ def _count_unknown_kernel(state, o, dirs, t_end, origin, shape, inv_v, buf, stam
     a voxel."""
     total = 0
     for r in range(dirs.shape[0]):
-        n = _traverse(o, dirs[r], t_end, origin, shape, inv_v, buf)
+        n = traverse(o, dirs[r], t_end, origin, shape, inv_v, buf)
         for q in range(n):
             x = buf[q]
             s = state[x]
@@ -95,7 +95,7 @@ def _entropy_kernel(state, o, dirs, t_end, origin, shape, inv_v, buf):
     1 bit per unknown voxel passed (not distinct across rays), 0 per known one."""
     total = 0.0
     for r in range(dirs.shape[0]):
-        n = _traverse(o, dirs[r], t_end, origin, shape, inv_v, buf)
+        n = traverse(o, dirs[r], t_end, origin, shape, inv_v, buf)
         for q in range(n):
             s = state[buf[q]]
             if s == 2:
@@ -133,7 +133,7 @@ def count_unknown(state: np.ndarray, grid, T_world_cam: np.ndarray, rays_cam: np
     """Distinct unknown voxels the unit camera-frame rays ``rays_cam`` of pose
     ``T_world_cam`` see before their first occupied voxel, within ``max_range_m`` (numba)."""
     T = np.asarray(T_world_cam, dtype=np.float64)
-    buf = np.empty(_max_steps(grid, max_range_m, 1.0), dtype=np.int64)
+    buf = np.empty(max_steps(grid, max_range_m, 1.0), dtype=np.int64)
     return int(_count_unknown_kernel(state, T[:3, 3].copy(), rays_cam @ T[:3, :3].T,
                                      float(max_range_m), grid.origin_index,
                                      np.array(grid.shape, dtype=np.int64),
@@ -161,7 +161,7 @@ def entropy_gain(state: np.ndarray, grid, T_world_cam: np.ndarray, rays_cam: np.
                  max_range_m: float) -> float:
     """Mean entropy (bits) per ray of the unit camera-frame rays of a pose (CombGain)."""
     T = np.asarray(T_world_cam, dtype=np.float64)
-    buf = np.empty(_max_steps(grid, max_range_m, 1.0), dtype=np.int64)
+    buf = np.empty(max_steps(grid, max_range_m, 1.0), dtype=np.int64)
     total = _entropy_kernel(state, T[:3, 3].copy(), rays_cam @ T[:3, :3].T, float(max_range_m),
                             grid.origin_index, np.array(grid.shape, dtype=np.int64),
                             1.0 / grid.voxel_size_m, buf)

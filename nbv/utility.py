@@ -17,9 +17,11 @@ from __future__ import annotations
 from functools import lru_cache
 
 import cv2
+import numba
 import numpy as np
 
 from .camera import Camera
+from .volume import max_steps, traverse
 
 MAP_H, MAP_W = 110, 120
 MAP_STEP_DEG = 0.9
@@ -70,12 +72,6 @@ def half_masks(height: int, width: int) -> np.ndarray:
     m[3, :, width - width // 2:] = True
     m.setflags(write=False)
     return m
-
-
-def partition(image: np.ndarray, masks: np.ndarray) -> np.ndarray:
-    """(4, H, W) copies of ``image`` (H, W), zero outside each mask."""
-    assert image.shape == masks.shape[1:], (image.shape, masks.shape)
-    return np.where(masks, image[None], 0).astype(image.dtype)
 
 
 def base_gains(utility_map: np.ndarray, halves: bool = False) -> np.ndarray:
@@ -133,16 +129,10 @@ def map_rays_world(T_world_cam: np.ndarray) -> np.ndarray:
     return map_rays_cam().reshape(-1, 3) @ np.asarray(T_world_cam)[:3, :3].T
 
 
-def _kernels():
-    from . import volume
-
-    return volume
-
-
 def utility_map_reference(state: np.ndarray, grid, T_world_cam: np.ndarray,
                           max_range_m: float) -> np.ndarray:
     """(110, 120) uint8 utility map of a camera pose in a dense flat ``state``: the
-    plain path (walk each whole ray with ``nbv.volume._traverse``, then decide); tests
+    plain path (walk each whole ray with ``nbv.volume.traverse``, then decide); tests
     and the straightforward samples path use it, ``utility_map`` is the fast one.
 
     A pixel is 1 when its ray, walking from the camera centre through free voxels,
@@ -150,73 +140,66 @@ def utility_map_reference(state: np.ndarray, grid, T_world_cam: np.ndarray,
     (Euclidean); 0 when it hits an occupied voxel first, stays free to max range,
     or leaves the grid.
     """
-    vol = _kernels()
     out = np.zeros(MAP_H * MAP_W, dtype=np.uint8)
-    buf = np.empty(vol._max_steps(grid, max_range_m, 1.0), dtype=np.int64)
+    buf = np.empty(max_steps(grid, max_range_m, 1.0), dtype=np.int64)
     _utility_kernel(state, np.asarray(T_world_cam, dtype=np.float64)[:3, 3],
                     map_rays_world(T_world_cam), float(max_range_m), grid.origin_index,
                     np.array(grid.shape, dtype=np.int64), 1.0 / grid.voxel_size_m, buf, out)
     return out.reshape(MAP_H, MAP_W)
 
 
-def _make_kernels():
-    import numba
+@numba.njit(cache=True, nogil=True)
+def _utility_kernel(state, o, dirs, t_end, origin, shape, inv_v, buf, out):
+    for r in range(dirs.shape[0]):
+        n = traverse(o, dirs[r], t_end, origin, shape, inv_v, buf)
+        val = 0
+        for q in range(n):
+            s = state[buf[q]]
+            if s == 2:
+                break
+            if s == 0:
+                val = 1
+                break
+        out[r] = val
 
-    from .volume import _traverse
 
-    @numba.njit(cache=True, nogil=True)
-    def utility_kernel(state, o, dirs, t_end, origin, shape, inv_v, buf, out):
-        for r in range(dirs.shape[0]):
-            n = _traverse(o, dirs[r], t_end, origin, shape, inv_v, buf)
+@numba.njit(cache=True, nogil=True)
+def _gather_kernel(freebits, occbits, o, dirs, t_end, origin, shape, inv_v, buf,
+                  F, O, L):
+    # Per map ray, the free and occupied frame bits of the voxels it walks,
+    # cut where every history stops: at the view's own surface (bit 0
+    # occupied) or at a voxel no local frame saw (unknown for all).
+    for r in range(dirs.shape[0]):
+        n = traverse(o, dirs[r], t_end, origin, shape, inv_v, buf)
+        m = 0
+        for q in range(n):
+            x = buf[q]
+            fb = freebits[x]
+            ob = occbits[x]
+            F[r, m] = fb
+            O[r, m] = ob
+            m += 1
+            if (ob & 1) or (fb == 0 and ob == 0):
+                break
+        L[r] = m
+
+
+@numba.njit(cache=True, nogil=True)
+def _eval_kernel(F, O, L, masks, out):
+    # out[s, r] = utility of ray r for the history whose frame bits are masks[s]
+    for s in range(masks.shape[0]):
+        h = masks[s]
+        for r in range(F.shape[0]):
             val = 0
-            for q in range(n):
-                s = state[buf[q]]
-                if s == 2:
+            for k in range(L[r]):
+                if O[r, k] & h:
                     break
-                if s == 0:
+                if not (F[r, k] & h):
                     val = 1
                     break
-            out[r] = val
-
-    @numba.njit(cache=True, nogil=True)
-    def gather_kernel(freebits, occbits, o, dirs, t_end, origin, shape, inv_v, buf,
-                      F, O, L):
-        # Per map ray, the free and occupied frame bits of the voxels it walks,
-        # cut where every history stops: at the view's own surface (bit 0
-        # occupied) or at a voxel no local frame saw (unknown for all).
-        for r in range(dirs.shape[0]):
-            n = _traverse(o, dirs[r], t_end, origin, shape, inv_v, buf)
-            m = 0
-            for q in range(n):
-                x = buf[q]
-                fb = freebits[x]
-                ob = occbits[x]
-                F[r, m] = fb
-                O[r, m] = ob
-                m += 1
-                if (ob & 1) or (fb == 0 and ob == 0):
-                    break
-            L[r] = m
-
-    @numba.njit(cache=True, nogil=True)
-    def eval_kernel(F, O, L, masks, out):
-        # out[s, r] = utility of ray r for the history whose frame bits are masks[s]
-        for s in range(masks.shape[0]):
-            h = masks[s]
-            for r in range(F.shape[0]):
-                val = 0
-                for k in range(L[r]):
-                    if O[r, k] & h:
-                        break
-                    if not (F[r, k] & h):
-                        val = 1
-                        break
-                out[s, r] = val
-
-    return utility_kernel, gather_kernel, eval_kernel
+            out[s, r] = val
 
 
-_utility_kernel, _gather_kernel, _eval_kernel = _make_kernels()
 
 
 class ViewRays:
@@ -230,8 +213,7 @@ class ViewRays:
 
     def __init__(self, freebits: np.ndarray, occbits: np.ndarray, grid, T_world_cam: np.ndarray,
                  max_range_m: float):
-        vol = _kernels()
-        steps = vol._max_steps(grid, max_range_m, 1.0)
+        steps = max_steps(grid, max_range_m, 1.0)
         n = MAP_H * MAP_W
         self.F = np.zeros((n, steps), dtype=np.uint16)
         self.O = np.zeros((n, steps), dtype=np.uint16)
@@ -253,19 +235,14 @@ class ViewRays:
 # --------------------------------------------------------------------------- #
 # The fast utility map: the reference kernel with the traversal inlined and an early exit
 # --------------------------------------------------------------------------- #
-import numba as _numba  # noqa: E402
-
-from .volume import _max_steps  # noqa: E402
-
-
-@_numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _utility_early_kernel(state, o, dirs, t_end, origin, shape, inv_v, max_n, out):
-    """The reference utility kernel with the traversal of ``nbv.volume._traverse``
+    """The reference utility kernel with the traversal of ``nbv.volume.traverse``
     inlined: the same arithmetic, so the same voxel sequence, with the same ``t_end`` and
     ``max_n`` bounds, but each ray stops at the voxel that decides it (unknown: 1,
     occupied: 0). Two more savings: the flat index is stepped incrementally, and since
     one step changes one axis, only that axis's bound is checked (a counter of the
-    cells left that way); leaving the grid ends the ray as in ``_traverse``."""
+    cells left that way); leaving the grid ends the ray as in ``traverse``."""
     nx, ny, nz = shape[0], shape[1], shape[2]
     inf = np.inf
     far = 1 << 62
@@ -356,5 +333,5 @@ def utility_map(state: np.ndarray, grid, T_world_cam: np.ndarray, max_range_m: f
     out = np.zeros(MAP_H * MAP_W, dtype=np.uint8)
     _utility_early_kernel(state, T[:3, 3], dirs, float(max_range_m), grid.origin_index,
                           np.array(grid.shape, dtype=np.int64), 1.0 / grid.voxel_size_m,
-                          _max_steps(grid, max_range_m, 1.0), out)
+                          max_steps(grid, max_range_m, 1.0), out)
     return out.reshape(MAP_H, MAP_W)

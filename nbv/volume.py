@@ -153,7 +153,7 @@ def frame_rays(depth_m: np.ndarray, T_world_cam: np.ndarray, camera: Camera,
 # numba kernels
 # --------------------------------------------------------------------------- #
 @numba.njit(cache=True, nogil=True)
-def _traverse(o, d, t_end, origin, shape, inv_v, out):
+def traverse(o, d, t_end, origin, shape, inv_v, out):
     """Exact voxel traversal (Amanatides & Woo) of the ray o + t d, 0 <= t < t_end.
 
     o, d: world metres. Writes the flat indices of the in-grid voxels the ray
@@ -230,7 +230,7 @@ def _integrate_kernel(state, o, dirs, depth, depth_max, origin, shape, inv_v, bu
         hit = z > 0.0
         t_end = z if hit else depth_max
         hv = _hit_voxel(o, d, z, origin, shape, inv_v) if hit else -1
-        n = _traverse(o, d, t_end, origin, shape, inv_v, buf)
+        n = traverse(o, d, t_end, origin, shape, inv_v, buf)
         for q in range(n):
             x = buf[q]
             if x != hv and state[x] != 2:
@@ -255,7 +255,7 @@ def _observe_kernel(o, dirs, depth, depth_max, origin, shape, inv_v, buf, stamp_
         hit = z > 0.0
         t_end = z if hit else depth_max
         hv = _hit_voxel(o, d, z, origin, shape, inv_v) if hit else -1
-        n = _traverse(o, d, t_end, origin, shape, inv_v, buf)
+        n = traverse(o, d, t_end, origin, shape, inv_v, buf)
         for q in range(n):
             x = buf[q]
             if x != hv and stamp_free[x] != tag:
@@ -275,7 +275,7 @@ def _observe_kernel(o, dirs, depth, depth_max, origin, shape, inv_v, buf, stamp_
     return m, no
 
 
-def _max_steps(grid: Grid, t_max: float, ray_len: float) -> int:
+def max_steps(grid: Grid, t_max: float, ray_len: float) -> int:
     """Bound on the voxels a ray of length ``t_max * ray_len`` enters: at most
     |dx| + |dy| + |dz| + 1 cells, |dx| + |dy| + |dz| <= sqrt(3) |d|."""
     return int(np.ceil(np.sqrt(3.0) * t_max * ray_len / grid.voxel_size_m)) + 4
@@ -286,7 +286,7 @@ def integrate(state: np.ndarray, grid: Grid, depth_m: np.ndarray, T_world_cam: n
     """Integrate one depth frame into the flat uint8 ``state`` in place (numba)."""
     assert state.dtype == np.uint8 and state.shape == (grid.n_voxels,), state.shape
     o, dirs, depth = frame_rays(depth_m, T_world_cam, camera, pixel_stride)
-    buf = np.empty(_max_steps(grid, depth_max_m, max_ray_length(camera)), dtype=np.int64)
+    buf = np.empty(max_steps(grid, depth_max_m, max_ray_length(camera)), dtype=np.int64)
     _integrate_kernel(state, o, dirs, depth, float(depth_max_m), grid.origin_index,
                       np.array(grid.shape, dtype=np.int64), 1.0 / grid.voxel_size_m, buf)
 
@@ -406,7 +406,7 @@ def observe_lists(grid: Grid, depth_m: np.ndarray, T_world_cam: np.ndarray, came
 
     shape = np.array(grid.shape, dtype=np.int64)
     inv_v = 1.0 / grid.voxel_size_m
-    buf = np.empty(_max_steps(grid, depth_max_m, max_ray_length(camera)), dtype=np.int64)
+    buf = np.empty(max_steps(grid, depth_max_m, max_ray_length(camera)), dtype=np.int64)
     stamp_free = np.zeros(grid.n_voxels, dtype=np.int32)
     stamp_occ = np.zeros(grid.n_voxels, dtype=np.int32)
     n_rays = len(range(0, camera.height, pixel_stride)) * len(range(0, camera.width, pixel_stride))

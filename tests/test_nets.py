@@ -1,5 +1,7 @@
 """The paper's networks: shapes, sizes, the inference copy, and the ResNet-101 loader."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -177,3 +179,40 @@ def test_feature_resizing(resnet_file):
 def test_every_model_has_a_builder():
     assert set(CNN_MODELS) | set(MLP_MODELS) == set(MODEL_INPUTS)
     assert np.unique([n_channels(m) for m in CNN_MODELS]).tolist() == [1, 2, 4, 5]
+
+
+def test_imagenet_weights_offline_is_an_error_naming_the_key(tmp_path, monkeypatch):
+    import urllib.error
+
+    from nbv import resnet as resnet_mod
+
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path))
+    calls = []
+
+    def offline(url, dst, hash_prefix=None, progress=True):
+        calls.append((url, hash_prefix))
+        raise urllib.error.URLError("no route to host")
+
+    monkeypatch.setattr(torch.hub, "download_url_to_file", offline)
+    with pytest.raises(WeightsError, match=r"train.mlp_weights_path: 'imagenet' downloads "
+                                           r"https://download.pytorch.org/models/resnet101"):
+        resnet_mod.require_weights("imagenet")
+    assert calls == [(resnet_mod.IMAGENET_URL, "63fe2227")]
+    assert not list(tmp_path.rglob("*.pth"))
+
+
+def test_imagenet_weights_are_fetched_once_into_the_hub_cache(tmp_path, monkeypatch):
+    from nbv import resnet as resnet_mod
+
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path))
+    calls = []
+
+    def fetch(url, dst, hash_prefix=None, progress=True):
+        calls.append(url)
+        Path(dst).write_bytes(b"weights")
+
+    monkeypatch.setattr(torch.hub, "download_url_to_file", fetch)
+    first = resnet_mod.require_weights("imagenet")
+    second = resnet_mod.require_weights("imagenet")
+    assert first == second == tmp_path / "hub" / "checkpoints" / "resnet101-63fe2227.pth"
+    assert first.read_bytes() == b"weights" and calls == [resnet_mod.IMAGENET_URL]

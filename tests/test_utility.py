@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 
 from nbv.camera import Camera
-from nbv.utility import (base_gains, half_masks, map_angles_deg, map_rays_cam, partition,
-                         resize_input, scaled_depth_box, scaled_depth_input, triangle_masks,
+from nbv.utility import (base_gains, half_masks, map_angles_deg, map_rays_cam, resize_input, scaled_depth_box, scaled_depth_input, triangle_masks,
                          utility_input)
 
 DEFAULT_CAMERA = Camera(640, 480, 520.40, 520.93, 310.12, 265.40)
@@ -41,12 +40,18 @@ def test_halves_and_base_gains():
     assert base_gains(umap, halves=True).tolist() == [200, 0, 100, 100]
 
 
-def test_partition_zeroes_outside():
-    img = np.arange(64 * 64, dtype=np.float32).reshape(64, 64)
-    parts = partition(img, triangle_masks(64, 64))
+def test_four_triangle_channels_zero_outside_their_triangle():
+    """CNN4D's input: the utility input cut into its four triangles (nbv.inputs)."""
+    from nbv.inputs import build_inputs
+
+    img = np.arange(1, 64 * 64 + 1, dtype=np.float32).reshape(64, 64) / 4096
+    parts = build_inputs("CNN4D", {"utility": img[None]}, 5.5)[0]
     assert parts.shape == (4, 64, 64)
-    np.testing.assert_array_equal(parts[0][triangle_masks(64, 64)[0]], img[triangle_masks(64, 64)[0]])
-    assert parts[0][~triangle_masks(64, 64)[0]].max() == 0
+    masks = triangle_masks(64, 64)
+    for k in range(4):
+        np.testing.assert_array_equal(parts[k][masks[k]], img[masks[k]])
+        assert parts[k][~masks[k]].max() == 0
+    assert (parts > 0).sum(axis=0).min() >= 1  # every pixel is in some triangle
 
 
 def test_resize_input_is_area_average():
