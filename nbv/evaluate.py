@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .io import atomic_path
+from .io import pyplot, save_png
 from .names import DIRECTIONS
 
 
@@ -122,10 +122,7 @@ def evaluate_model(checkpoint, test_data, batch_size: int = 256, device: str = "
 def confusion_png(cm: np.ndarray, path: str | Path, title: str) -> Path:
     """PNG of a 4 x 4 confusion matrix: colour = fraction of the true class (row),
     text = count and fraction. Written atomically."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     cm = np.asarray(cm)
     frac = _ratio(cm, cm.sum(axis=1, keepdims=True))
@@ -142,11 +139,7 @@ def confusion_png(cm: np.ndarray, path: str | Path, title: str) -> Path:
     ax.set_title(title, fontsize=9)
     fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04, label="fraction of true class")
     fig.tight_layout()
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", bbox_inches="tight")
-    plt.close(fig)
-    return path
+    return save_png(fig, path, bbox_inches="tight")
 
 
 def _fmt(v: float) -> str:

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from .explore import Episode, StrategySummary, Trajectories, direction_name
+from .io import pyplot, save_png
 
 # The paper's Table 3 (seconds per decision, desktop Core i7, utility map included).
 PAPER_SECONDS = {"Random": 0.0, "BaseGain": 0.025, "Count": 0.016, "CombGain": 0.044,
@@ -41,17 +42,8 @@ PAPER_SECONDS = {"Random": 0.0, "BaseGain": 0.025, "Count": 0.016, "CombGain": 0
 ORACLES = ("OracleDepth", "OracleDepth2", "OracleDepth3")
 
 
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _colours(names) -> dict[str, tuple]:
-    plt = _pyplot()
+    plt = pyplot()
     cmap = plt.get_cmap("tab20")
     return {n: cmap(i % 20) for i, n in enumerate(names)}
 
@@ -297,7 +289,7 @@ def findings_md(summaries: dict[str, StrategySummary], skipped: dict[str, str], 
 # --------------------------------------------------------------------------- #
 def coverage_png(path: Path, summaries: dict[str, StrategySummary], title: str) -> None:
     """Mean coverage over steps with a -/+ std band per strategy."""
-    plt = _pyplot()
+    plt = pyplot()
     colours = _colours(summaries)
     fig, ax = plt.subplots(figsize=(10, 6.5), dpi=110, layout="constrained")
     for n, s in summaries.items():
@@ -314,13 +306,12 @@ def coverage_png(path: Path, summaries: dict[str, StrategySummary], title: str) 
     ax.grid(alpha=0.3)
     ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8, frameon=False)
     ax.set_title(title)
-    fig.savefig(path)
-    plt.close(fig)
+    save_png(fig, path)
 
 
 def final_png(path: Path, summaries: dict[str, StrategySummary], title: str) -> None:
     """Bars of final coverage (mean -/+ std over runs) and of the AUC, best first."""
-    plt = _pyplot()
+    plt = pyplot()
     colours = _colours(summaries)
     order = sorted(summaries, key=lambda n: -summaries[n].final_mean)
     fig, axes = plt.subplots(1, 2, figsize=(13, 0.45 * len(order) + 2), dpi=110,
@@ -339,15 +330,14 @@ def final_png(path: Path, summaries: dict[str, StrategySummary], title: str) -> 
     axes[0].set_yticks(y, order)
     axes[0].invert_yaxis()
     fig.suptitle(title)
-    fig.savefig(path)
-    plt.close(fig)
+    save_png(fig, path)
 
 
 def trajectories_png(path: Path, traj: Trajectories, order) -> None:
     """One panel per strategy: the dome surface unrolled (azimuth, elevation seen from
     the capture centre), grey where the run missed it and blue where it covered it, and
     the camera's optical axis over the run (start = star, end = dot, colour = step)."""
-    plt = _pyplot()
+    plt = pyplot()
     names = [n for n in order if n in traj.covered]
     cols = min(4, len(names))
     rows = int(np.ceil(len(names) / cols))
@@ -380,8 +370,7 @@ def trajectories_png(path: Path, traj: Trajectories, order) -> None:
     fig.supylabel("elevation (degrees)")
     fig.suptitle(f"{traj.room}, start view {traj.start}: dome surface covered (blue) / missed "
                  "(grey); camera path (star = start, dot = end, red to yellow = early to late)")
-    fig.savefig(path)
-    plt.close(fig)
+    save_png(fig, path)
 
 
 # --------------------------------------------------------------------------- #

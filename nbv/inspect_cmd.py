@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .io import atomic_path
+from .io import pyplot, save_png
 from .names import DIRECTIONS
 from .shards import ATTRS, ShardError, check_shard, read_shard
 
@@ -63,10 +63,7 @@ def summary(path: Path, arrays: dict, attrs: dict) -> str:
 
 def montage_png(out: str | Path, path: Path, n: int, seed: int) -> Path:
     """A montage of ``n`` random samples: depth over utility map (label arrow, gains)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     light, attrs = read_shard(path, ["label"])
     total = len(light["label"])
@@ -108,10 +105,7 @@ def montage_png(out: str | Path, path: Path, n: int, seed: int) -> Path:
     fig.suptitle(f"{path.name}: {k} random samples (seed {seed}); depth dark = near, "
                  "yellow = far; arrow = label (> in the gains, voxels)", fontsize=9)
     fig.tight_layout()
-    out = Path(out)
-    with atomic_path(out) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
+    out = save_png(fig, out, dpi=110)
     return out
 
 

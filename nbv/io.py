@@ -67,3 +67,25 @@ def sha256_file(path: str | Path) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
+
+
+def pyplot():
+    """``matplotlib.pyplot`` on the Agg backend (files only, no display); matplotlib is
+    imported on first use, so modules that draw do not pay for it at import."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_png(fig, path: str | Path, **savefig_kw) -> Path:
+    """Write matplotlib figure ``fig`` to ``path`` as PNG, atomically, and close it."""
+    path = Path(path)
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png", **savefig_kw)
+    finally:
+        pyplot().close(fig)
+    return path

@@ -83,16 +83,18 @@ class ProceduralRoom:
 # Entry point
 # --------------------------------------------------------------------------- #
 def generate_room(seed: Sequence[int], cfg: Procedural, shape: str, capture_height_m: float,
-                  sphere_radius_m: float) -> ProceduralRoom:
+                  min_clearance_m: float) -> ProceduralRoom:
     """Generate one furnished room.
 
     shape: "auto" (the rng picks rect or L), "rect" or "L".
     seed: entropy for ``np.random.default_rng(seed)`` (an int or a sequence of ints).
+    min_clearance_m: the free distance the capture sphere needs around the centre
+        (``nbv.scenes.min_capture_clearance_m``); ``cfg.clearance_m`` must exceed it.
     Raises ValueError naming the parameter when the settings cannot give a valid room
     (capture clearance too small for the sphere, footprint too small for the
     clearance, ceiling too low for the capture height plus clearance).
     """
-    _check_args(cfg, shape, capture_height_m, sphere_radius_m)
+    _check_args(cfg, shape, capture_height_m, min_clearance_m)
     rng = np.random.default_rng(seed)
     t = float(cfg.wall_thickness_m)
 
@@ -140,13 +142,13 @@ def generate_room(seed: Sequence[int], cfg: Procedural, shape: str, capture_heig
 
 
 def _check_args(cfg: Procedural, shape: str, capture_height_m: float,
-                sphere_radius_m: float) -> None:
+                min_clearance_m: float) -> None:
     if shape not in ("auto",) + SHAPES:
         raise ValueError(f"shape: expected one of ['auto', 'rect', 'L'], got {shape!r}")
-    if not cfg.clearance_m > sphere_radius_m + 0.15:
+    if not cfg.clearance_m > min_clearance_m:
         raise ValueError(
-            f"{_KEY}.clearance_m: must exceed the sphere radius + 0.15 m "
-            f"(0.05 m free margin + 0.1 m near limit) = {sphere_radius_m + 0.15:.3f} m, "
+            f"{_KEY}.clearance_m: must exceed the capture clearance (base.sphere.radius_m + "
+            f"samples.free_margin_m + base.depth_min_m) = {min_clearance_m:.3f} m, "
             f"got {cfg.clearance_m}")
     if not capture_height_m >= cfg.clearance_m:
         raise ValueError(

@@ -35,6 +35,7 @@ import numpy as np
 
 from . import __version__
 from .io import atomic_path
+from .utility import INPUT_SIZE, MAP_H, MAP_W
 
 SAMPLES_SCHEMA = "nbv-samples/1"
 SAMPLES_FILE = "samples.h5"
@@ -50,10 +51,11 @@ SAMPLE_KEYS = {  # key: (dtype, per-sample shape or None for per-view arrays)
     "label": (np.int8, ()),
     "n_tied": (np.int8, ()),
     "all_zero": (np.bool_, ()),
-    "utility_map": (np.uint8, (110, 120)),
-    "utility": (np.float32, (64, 64)),
+    "utility_map": (np.uint8, (MAP_H, MAP_W)),
+    "utility": (np.float32, (INPUT_SIZE, INPUT_SIZE)),
 }
-VIEW_KEYS = {"depth": (np.float32, (64, 64)), "scaled_depth": (np.float32, (64, 64))}
+VIEW_KEYS = {"depth": (np.float32, (INPUT_SIZE, INPUT_SIZE)),
+             "scaled_depth": (np.float32, (INPUT_SIZE, INPUT_SIZE))}
 
 
 class SamplesError(ValueError):

@@ -31,7 +31,7 @@ import numpy as np
 
 from .camera import Camera
 from .oracle import gains_from_bits, label_from_gains, lookahead_frames
-from .samplefile import MAX_HISTORY
+from .samplefile import MAX_HISTORY, SAMPLE_KEYS
 from .utility import (ViewRays, resize_input, scaled_depth_input, utility_input,
                       utility_map_reference)
 from .room_volume import RoomVolume
@@ -148,13 +148,7 @@ def process_views(ctx: RoomContext, views) -> dict[str, np.ndarray]:
             rows["all_zero"].append(all_zero)
             rows["utility_map"].append(umap)
             rows["utility"].append(utility_input(umap))
-    dtypes = {"view": np.int16, "level": np.float32, "level_index": np.int8,
-              "combination": np.int16, "history": np.int16, "gains": np.int32, "label": np.int8,
-              "n_tied": np.int8, "all_zero": np.bool_, "utility_map": np.uint8,
-              "utility": np.float32}
-    shapes = {"history": (MAX_HISTORY,), "gains": (4,), "utility_map": (110, 120),
-              "utility": (64, 64)}
-    return {k: np.asarray(rows[k], dtype=dtypes[k]).reshape((-1,) + shapes.get(k, ()))
+    return {k: np.asarray(rows[k], dtype=SAMPLE_KEYS[k][0]).reshape((-1,) + SAMPLE_KEYS[k][1])
             for k in rows}
 
 

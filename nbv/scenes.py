@@ -78,10 +78,11 @@ class Scene:
         return np.asarray(self.mesh.bounds, dtype=np.float64)
 
 
-def min_capture_clearance_m(base: Base) -> float:
-    """Smallest free distance around the capture centre: sphere radius, the 5 cm
-    free margin of DESIGN.md section 5, and the sensor's near limit."""
-    return base.sphere.radius_m + 0.05 + base.depth_min_m
+def min_capture_clearance_m(base: Base, free_margin_m: float) -> float:
+    """Smallest free distance around the capture centre: the sphere radius, the free
+    margin of DESIGN.md section 5 (``samples.free_margin_m``) and the sensor's near
+    limit."""
+    return base.sphere.radius_m + free_margin_m + base.depth_min_m
 
 
 # --------------------------------------------------------------------------- #
@@ -211,7 +212,7 @@ def choose_centre(mesh: trimesh.Trimesh, capture_height_m: float, min_clearance_
         raise SceneError(
             f"{where}: room too small for the capture sphere: the freest point at "
             f"{capture_height_m} m has {clearance[best]:.3f} m clearance, the sphere needs "
-            f"{min_clearance_m:.3f} m (base.sphere.radius_m + 0.05 m + base.depth_min_m)")
+            f"{min_clearance_m:.3f} m (base.sphere.radius_m + samples.free_margin_m + base.depth_min_m)")
     return pts[best]
 
 
@@ -232,7 +233,7 @@ def validate_centre(mesh: trimesh.Trimesh, centre_m: np.ndarray, min_clearance_m
         raise SceneError(
             f"{where}: capture centre {c.round(3).tolist()} has {p['clearance_m'][0]:.3f} m "
             f"clearance; the sphere needs {min_clearance_m:.3f} m "
-            "(base.sphere.radius_m + 0.05 m + base.depth_min_m)")
+            "(base.sphere.radius_m + samples.free_margin_m + base.depth_min_m)")
 
 
 # --------------------------------------------------------------------------- #
@@ -251,13 +252,13 @@ def build_scene(name: str, params: Params, root: str | Path = ".") -> Scene:
     """
     base = params.base
     room = params.scenes.room(name)
-    need = min_capture_clearance_m(base)
+    need = min_capture_clearance_m(base, params.samples.free_margin_m)
     if isinstance(room, ProceduralRoom):
         from .procedural import generate_room
 
         seed = procedural_seed(base.seed, room.seed)
         gen = generate_room(seed, params.scenes.procedural, room.shape,
-                            base.sphere.capture_height_m, base.sphere.radius_m)
+                            base.sphere.capture_height_m, need)
         offset = np.array(PROCEDURAL_OFFSET_M)
         mesh = gen.mesh.copy()
         mesh.apply_translation(offset)

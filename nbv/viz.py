@@ -7,14 +7,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+from .io import pyplot, save_png
 
 
 def floor_slice(mesh: trimesh.Trimesh, height_m: float) -> np.ndarray:
@@ -61,7 +54,7 @@ def room_overview_png(path: str | Path, mesh: trimesh.Trimesh, centre_m: np.ndar
     Args:
         depth_m: (N, H, W) float32 z-depth of the views ``view_ids`` (0 = no return).
     """
-    plt = _pyplot()
+    plt = pyplot()
     n = len(view_ids)
     cols = min(4, n)
     rows = int(np.ceil(n / cols))
@@ -79,11 +72,7 @@ def room_overview_png(path: str | Path, mesh: trimesh.Trimesh, centre_m: np.ndar
         ax.set_xticks([])
         ax.set_yticks([])
     fig.colorbar(im, ax=fig.axes[1:], shrink=0.8, label="z-depth (m); white = no return")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_png(fig, path)
 
 
 def sample_png(path: str | Path, depth_m: np.ndarray, utility_map: np.ndarray,
@@ -101,7 +90,7 @@ def sample_png(path: str | Path, depth_m: np.ndarray, utility_map: np.ndarray,
     """
     from .names import DIRECTIONS
 
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 4, figsize=(19, 4.6), dpi=100, layout="constrained",
                              gridspec_kw={"width_ratios": [1.3, 1.2, 0.8, 1.1]})
     cmap = plt.get_cmap("viridis").copy()
@@ -132,8 +121,4 @@ def sample_png(path: str | Path, depth_m: np.ndarray, utility_map: np.ndarray,
     ax.set_title(f"history coverage {coverage:.1%} (top view)")
     ax.legend(fontsize=7, loc="upper right")
     fig.suptitle(title)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save_png(fig, path)

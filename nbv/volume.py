@@ -37,7 +37,6 @@ import numpy as np
 from .camera import Camera
 
 UNKNOWN, FREE, OCCUPIED = np.uint8(0), np.uint8(1), np.uint8(2)
-SPHERE_FREE_MARGIN_M = 0.05
 
 
 class VolumeError(ValueError):
@@ -108,7 +107,7 @@ def make_grid(bounds_m: np.ndarray, centre_m: np.ndarray, sphere_radius_m: float
 
 
 def sphere_free_voxels(grid: Grid, centre_m: np.ndarray, sphere_radius_m: float,
-                       margin_m: float = SPHERE_FREE_MARGIN_M) -> np.ndarray:
+                       margin_m: float) -> np.ndarray:
     """(K,) int64 sorted flat indices of the voxels whose centres lie within
     ``sphere_radius_m + margin_m`` of the capture centre (free from the start)."""
     r = sphere_radius_m + margin_m

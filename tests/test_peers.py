@@ -21,7 +21,7 @@ def room(params):
     depth = render_views(scene.mesh, T, cam, 0.1, 5.5)
     grid = make_grid(scene.mesh.bounds, scene.centre_m, 0.2, 5.5, cam, 0.05)
     obs = observe_frames(grid, depth, T, cam, 5.5, 1,
-                         sphere_free_voxels(grid, scene.centre_m, 0.2))
+                         sphere_free_voxels(grid, scene.centre_m, 0.2, 0.05))
     return dict(cam=cam, T=T, depth=depth, grid=grid, state=obs.state(range(len(T))))
 
 

@@ -17,13 +17,13 @@ from nbv.procedural import FURNITURE_KINDS, generate_room
 CFG = Procedural(side_m=(3.5, 7.0), height_m=(2.5, 3.0), n_furniture=(6, 10),
                  wall_thickness_m=0.1, clearance_m=0.6)
 CAP_H = 1.5
-SPHERE_R = 0.2
+NEED_M = 0.35  # sphere radius 0.2 + free margin 0.05 + near limit 0.1
 SEEDS = [[0], [1], [2], [3], [4, 17], [5, 3]]
 
 
 @lru_cache(maxsize=None)
 def room(seed: tuple[int, ...], shape: str = "auto", cfg: Procedural = CFG):
-    return generate_room(list(seed), cfg, shape, CAP_H, SPHERE_R)
+    return generate_room(list(seed), cfg, shape, CAP_H, NEED_M)
 
 
 def rooms():
@@ -58,20 +58,20 @@ def ceiling_of(r) -> float:
 
 # --------------------------------------------------------------------------- #
 def test_deterministic():
-    a = generate_room([42, 7], CFG, "auto", CAP_H, SPHERE_R)
-    b = generate_room([42, 7], CFG, "auto", CAP_H, SPHERE_R)
+    a = generate_room([42, 7], CFG, "auto", CAP_H, NEED_M)
+    b = generate_room([42, 7], CFG, "auto", CAP_H, NEED_M)
     assert a.mesh.vertices.dtype == np.float64
     assert np.array_equal(a.mesh.vertices, b.mesh.vertices)
     assert np.array_equal(a.mesh.faces, b.mesh.faces)
     assert np.array_equal(a.centre_m, b.centre_m)
     assert a.furniture == b.furniture and a.openings == b.openings
     assert a.footprint.equals_exact(b.footprint, 0.0)
-    c = generate_room([43, 7], CFG, "auto", CAP_H, SPHERE_R)
+    c = generate_room([43, 7], CFG, "auto", CAP_H, NEED_M)
     assert (a.mesh.vertices.shape != c.mesh.vertices.shape
             or not np.array_equal(a.mesh.vertices, c.mesh.vertices))
     # Global numpy seeding has no influence.
     np.random.seed(0)
-    d = generate_room([42, 7], CFG, "auto", CAP_H, SPHERE_R)
+    d = generate_room([42, 7], CFG, "auto", CAP_H, NEED_M)
     assert np.array_equal(a.mesh.vertices, d.mesh.vertices)
 
 
@@ -141,7 +141,7 @@ def test_small_room_still_reaches_minimum():
                      wall_thickness_m=0.1, clearance_m=0.6)
     for s in range(4):
         for shape in ("rect", "L"):
-            r = generate_room([s], cfg, shape, CAP_H, SPHERE_R)
+            r = generate_room([s], cfg, shape, CAP_H, NEED_M)
             assert 6 <= len(r.furniture) <= 8
 
 
@@ -254,14 +254,14 @@ def test_corners_closed():
 
 def test_bad_parameters():
     with pytest.raises(ValueError, match=r"scenes\.procedural\.clearance_m"):
-        generate_room([0], CFG, "auto", CAP_H, sphere_radius_m=0.5)
+        generate_room([0], CFG, "auto", CAP_H, min_clearance_m=0.65)
     small = Procedural(side_m=(1.0, 1.2), height_m=(2.5, 3.0), n_furniture=(6, 10),
                        wall_thickness_m=0.1, clearance_m=0.6)
     with pytest.raises(ValueError, match=r"scenes\.procedural\.side_m"):
-        generate_room([0], small, "rect", CAP_H, SPHERE_R)
+        generate_room([0], small, "rect", CAP_H, NEED_M)
     low = Procedural(side_m=(3.5, 7.0), height_m=(1.8, 2.0), n_furniture=(6, 10),
                      wall_thickness_m=0.1, clearance_m=0.6)
     with pytest.raises(ValueError, match=r"scenes\.procedural\.height_m"):
-        generate_room([0], low, "rect", CAP_H, SPHERE_R)
+        generate_room([0], low, "rect", CAP_H, NEED_M)
     with pytest.raises(ValueError, match="shape"):
-        generate_room([0], CFG, "round", CAP_H, SPHERE_R)
+        generate_room([0], CFG, "round", CAP_H, NEED_M)

@@ -65,7 +65,7 @@ def test_backends_agree_under_1mm(scene, params):
     else:
         from nbv.procedural import generate_room
 
-        room = generate_room([7, 7], params.scenes.procedural, "L", 1.5, 0.2)
+        room = generate_room([7, 7], params.scenes.procedural, "L", 1.5, 0.35)
         mesh, centre = room.mesh, room.centre_m
     graph = make_view_graph(centre)
     views = np.arange(0, 642, 53)

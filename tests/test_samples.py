@@ -64,7 +64,7 @@ def room(params, small_camera):
     g = make_view_graph(scene.centre_m)
     depth = render_views(scene.mesh, g.T_world_cam, small_camera, 0.1, 5.5)
     grid = make_grid(scene.mesh.bounds, scene.centre_m, 0.2, 5.5, small_camera, 0.05)
-    sphere = sphere_free_voxels(grid, scene.centre_m, 0.2)
+    sphere = sphere_free_voxels(grid, scene.centre_m, 0.2, 0.05)
     obs = observe_room(grid, depth, g.T_world_cam, small_camera, 5.5, 1, sphere)
     ctx = RoomContext(room="room_002", obs=obs, T_world_cam=g.T_world_cam,
                       neighbours=g.neighbours, move=g.move, move2=g.move2, levels=LEVELS,

@@ -98,7 +98,7 @@ def test_morse_apartment_gets_a_free_centre(params, tmp_path):
     scene = build_scene("morse", params)
     assert scene.provenance["centre_chosen"] == "automatic"
     p = probe_points(scene.mesh, scene.centre_m[None], 5.5)
-    assert p["clearance_m"][0] >= min_capture_clearance_m(params.base)
+    assert p["clearance_m"][0] >= min_capture_clearance_m(params.base, params.samples.free_margin_m)
     assert p["floor_below"][0]
     assert scene.centre_m[2] == pytest.approx(scene.bounds_m[0, 2] + 1.5)
     write_scene(scene, tmp_path / "morse")

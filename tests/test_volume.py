@@ -23,7 +23,7 @@ def box(small_camera):
     graph = make_view_graph(CENTRE, subdivisions=1, neighbour_radius_m=0.15)
     depth = render_views(mesh, graph.T_world_cam, small_camera, 0.1, 5.5)
     grid = make_grid(mesh.bounds, CENTRE, 0.2, 5.5, small_camera, 0.05)
-    sphere = sphere_free_voxels(grid, CENTRE, 0.2)
+    sphere = sphere_free_voxels(grid, CENTRE, 0.2, 0.05)
     obs = observe_frames(grid, depth, graph.T_world_cam, small_camera, 5.5, 1, sphere)
     return dict(mesh=mesh, graph=graph, depth=depth, grid=grid, sphere=sphere, obs=obs)
 
