@@ -7,10 +7,9 @@ Writes ``<out>/{train,val,test}/shard_NNNNN.h5`` and ``<out>/manifest.json``
 
 from __future__ import annotations
 
-import sys
 import time
 
-from stages._common import params_or_exit, parser
+from stages._common import exit_on, stage_args
 
 from nbv.config import ConfigError
 from nbv.dataset import DatasetError, build_dataset
@@ -21,20 +20,16 @@ from nbv.shards import SPLITS
 
 
 def main(argv=None) -> None:
-    p = parser(__doc__)
-    p.add_argument("--samples", required=True, help="folder of the per-room samples folders")
-    p.add_argument("--out", required=True, help="output folder of the dataset")
-    p.add_argument("--manifest", required=True, help="manifest JSON (DVC metrics)")
-    args = p.parse_args(argv)
-    params = params_or_exit(args.params)
+    args, params = stage_args(__doc__, argv,
+                              samples="folder of the per-room samples folders",
+                              out="output folder of the dataset",
+                              manifest="manifest JSON (DVC metrics)")
     cfg, base = params.dataset, params.base
     t0 = time.perf_counter()
-    try:
+    with exit_on(ConfigError, DatasetError, SamplesError):
         with atomic_dir(args.out) as tmp:
             manifest = build_dataset(args.samples, tmp, cfg, base.seed, base.depth_max_m,
                                      exclude_rooms=params.explore.rooms, progress=True)
-    except (ConfigError, DatasetError, SamplesError) as exc:
-        sys.exit(f"error: {exc}")
     write_json(args.manifest, manifest)
     for s in SPLITS:
         c = manifest["counts"][s]

@@ -4,10 +4,9 @@ Table 1) in the output folder."""
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
-from stages._common import params_or_exit, parser
+from stages._common import exit_on, stage_args
 
 from nbv.evaluate import confusion_png, evaluate_model, markdown_table
 from nbv.io import atomic_dir, write_json
@@ -18,19 +17,17 @@ from nbv.inputs import open_split
 
 
 def main(argv=None) -> None:
-    p = parser(__doc__)
-    p.add_argument("--models-dir", required=True, help="folder of the trained models")
-    p.add_argument("--dataset", required=True, help="dataset folder with test/ shards")
-    p.add_argument("--out", required=True, help="output folder of the evaluation")
-    args = p.parse_args(argv)
-    params = params_or_exit(args.params)
+    args, params = stage_args(__doc__, argv,
+                              models_dir="folder of the trained models",
+                              dataset="dataset folder with test/ shards",
+                              out="output folder of the evaluation")
     tcfg, cfg = params.train, params.evaluate
     import torch
 
     if cfg.num_threads:
         torch.set_num_threads(cfg.num_threads)
     results, notes = {}, []
-    try:
+    with exit_on(CheckpointError, MissingWeights, ValueError, OSError):
         device = resolve_device(cfg.device, "evaluate.device")
         for model in tcfg.models:
             try:
@@ -49,8 +46,6 @@ def main(argv=None) -> None:
                          f"{ckpt.metrics.get('val_acc', float('nan')):.3f} validation accuracy")
             print(f"{model}: test accuracy {r['accuracy']:.3f}, avg F1 {r['f1']:.3f} "
                   f"({r['n_test']} samples)")
-    except (CheckpointError, MissingWeights, ValueError, OSError) as exc:
-        sys.exit(f"error: {exc}")
     with atomic_dir(args.out) as tmp:
         metrics = {m: ({"skipped": True} if r.get("skipped") else
                        {k: v for k, v in r.items() if k != "model"}) for m, r in results.items()}

@@ -5,11 +5,10 @@ metrics.json in the output folder (docs/exploration.md)."""
 
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 
-from stages._common import params_or_exit, parser
+from stages._common import exit_on, stage_args
 
 from nbv.config import ConfigError
 from nbv.explore import run_room, summarise, trajectories
@@ -22,14 +21,12 @@ from nbv.volume import VolumeError
 
 
 def main(argv=None) -> None:
-    p = parser(__doc__)
-    p.add_argument("--scenes", required=True, help="folder of the scene folders (<room>/)")
-    p.add_argument("--renders", required=True, help="folder of the render folders (<room>/)")
-    p.add_argument("--samples", required=True, help="folder of the samples folders (<room>/)")
-    p.add_argument("--models", required=True, help="folder of the trained models (<model>/)")
-    p.add_argument("--out", required=True, help="output folder of the exploration benchmark")
-    args = p.parse_args(argv)
-    params = params_or_exit(args.params)
+    args, params = stage_args(__doc__, argv,
+                              scenes="folder of the scene folders (<room>/)",
+                              renders="folder of the render folders (<room>/)",
+                              samples="folder of the samples folders (<room>/)",
+                              models="folder of the trained models (<model>/)",
+                              out="output folder of the exploration benchmark")
     base, cfg = params.base, params.explore
     import torch
 
@@ -38,7 +35,7 @@ def main(argv=None) -> None:
 
     torch.set_num_threads(1)  # decisions are timed on one core
     t0 = time.perf_counter()
-    try:
+    with exit_on(ConfigError, ExploreError, SceneError, FramesError, VolumeError, CheckpointError, OSError):
         strategies, skipped = build_strategies(cfg.strategies, cfg, args.models,
                                                params.train.mlp_weights_path)
         for name, why in skipped.items():
@@ -56,9 +53,6 @@ def main(argv=None) -> None:
             if i == 0:
                 traj = trajectories(room, eps, cfg.starts[0])
             del room
-    except (ConfigError, ExploreError, SceneError, FramesError, VolumeError, CheckpointError,
-            OSError) as exc:
-        sys.exit(f"error: {exc}")
     summaries = summarise(episodes, [s.name for s in strategies])
     context = {"rooms": list(cfg.rooms), "starts": list(cfg.starts), "steps": cfg.steps,
                "runs_per_strategy": len(cfg.rooms) * len(cfg.starts), "seed": base.seed,

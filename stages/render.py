@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import sys
 import time
 
-from stages._common import params_or_exit, parser
+from stages._common import exit_on, stage_args
 
 from nbv.config import section_hash
 from nbv.frames import FRAMES_FILE, write_frames
@@ -16,17 +15,13 @@ from nbv.views import make_view_graph
 
 
 def main(argv=None) -> None:
-    p = parser(__doc__)
-    p.add_argument("--room", required=True, help="room name in params.yaml")
-    p.add_argument("--scene", required=True, help="the room's scene folder")
-    p.add_argument("--out", required=True, help="output folder of the room's frames")
-    args = p.parse_args(argv)
-    params = params_or_exit(args.params)
+    args, params = stage_args(__doc__, argv,
+                              room="room name in params.yaml",
+                              scene="the room's scene folder",
+                              out="output folder of the room's frames")
     base, cfg = params.base, params.render
-    try:
+    with exit_on(SceneError):
         scene = read_scene(args.scene)
-    except SceneError as exc:
-        sys.exit(f"error: {exc}")
     sph = base.sphere
     graph = make_view_graph(scene.centre_m, sph.radius_m, sph.neighbour_radius_m, sph.subdivisions)
     t0 = time.perf_counter()

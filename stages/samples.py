@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import sys
 import time
 
-from stages._common import params_or_exit, parser
+from stages._common import exit_on, stage_args
 
 from nbv.config import section_hash
 from nbv.frames import FRAMES_FILE, FramesError, read_frames
@@ -18,21 +17,17 @@ from nbv.volume import VolumeError
 
 
 def main(argv=None) -> None:
-    p = parser(__doc__)
-    p.add_argument("--room", required=True, help="room name in params.yaml")
-    p.add_argument("--scene", required=True, help="the room's scene folder")
-    p.add_argument("--render", required=True, help="the room's render folder")
-    p.add_argument("--out", required=True, help="output folder of the room's samples")
-    args = p.parse_args(argv)
-    params = params_or_exit(args.params)
+    args, params = stage_args(__doc__, argv,
+                              room="room name in params.yaml",
+                              scene="the room's scene folder",
+                              render="the room's render folder",
+                              out="output folder of the room's samples")
     base, cfg = params.base, params.samples
     t0 = time.perf_counter()
-    try:
+    with exit_on(SceneError, FramesError, VolumeError):
         scene = read_scene(args.scene)
         frames = read_frames(f"{args.render}/{FRAMES_FILE}")
         vol = room_volume(frames, scene.bounds_m, base, cfg, progress=True)
-    except (SceneError, FramesError, VolumeError) as exc:
-        sys.exit(f"error: {exc}")
     arrays = build_room_samples(args.room, frames, vol, base, cfg, progress=True)
     summary = summarise(arrays, vol)
     summary["seconds"] = round(time.perf_counter() - t0, 1)

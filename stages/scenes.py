@@ -2,24 +2,19 @@
 
 from __future__ import annotations
 
-import sys
 
-from stages._common import params_or_exit, parser
+from stages._common import exit_on, stage_args
 
 from nbv.io import atomic_dir
 from nbv.scenes import SceneError, build_scene, write_scene
 
 
 def main(argv=None) -> None:
-    p = parser(__doc__)
-    p.add_argument("--room", required=True, help="room name in params.yaml")
-    p.add_argument("--out", required=True, help="output folder of the room's scene")
-    args = p.parse_args(argv)
-    params = params_or_exit(args.params)
-    try:
+    args, params = stage_args(__doc__, argv,
+                              room="room name in params.yaml",
+                              out="output folder of the room's scene")
+    with exit_on(SceneError):
         scene = build_scene(args.room, params)
-    except SceneError as exc:
-        sys.exit(f"error: {exc}")
     with atomic_dir(args.out) as tmp:
         write_scene(scene, tmp)
     prov = scene.provenance

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import sys
 
-from stages._common import params_or_exit, parser
+from stages._common import exit_on, stage_args
 
 from nbv.io import atomic_dir
 from nbv.names import MLP_MODELS
@@ -20,12 +20,10 @@ from nbv.train import train_model, write_skipped
 
 
 def main(argv=None) -> None:
-    p = parser(__doc__)
-    p.add_argument("--model", required=True, help="model name (one of train.models)")
-    p.add_argument("--dataset", required=True, help="dataset folder with train/ and val/ shards")
-    p.add_argument("--out", required=True, help="output folder of the model")
-    args = p.parse_args(argv)
-    params = params_or_exit(args.params)
+    args, params = stage_args(__doc__, argv,
+                              model="model name (one of train.models)",
+                              dataset="dataset folder with train/ and val/ shards",
+                              out="output folder of the model")
     cfg = params.train
     if args.model not in cfg.models:
         sys.exit(f"error: --model {args.model!r} is not in train.models "
@@ -44,14 +42,12 @@ def main(argv=None) -> None:
 
     if cfg.num_threads:
         torch.set_num_threads(cfg.num_threads)
-    try:
+    with exit_on(ValueError, OSError):  # ConfigError, WeightsError, shard errors included
         train = open_split(args.dataset, "train", args.model, params.base.depth_max_m)
         val = open_split(args.dataset, "val", args.model, params.base.depth_max_m)
         with atomic_dir(args.out) as tmp:
             seed = model_seed(params.base.seed, args.model)
             m = train_model(args.model, train, val, cfg, tmp, seed)
-    except (ValueError, OSError) as exc:  # ConfigError, WeightsError, shard errors included
-        sys.exit(f"error: {exc}")
     print(f"{args.model}: best epoch {m['best_epoch']}/{m['epochs']}, val acc {m['val_acc']:.3f} "
           f"({m['n_train']} train / {m['n_val']} val samples, {m['device']}, "
           f"{m['train_samples_per_s']:.0f} samples/s, {m['seconds']:.0f} s) -> {args.out}")

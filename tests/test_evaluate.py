@@ -147,7 +147,7 @@ def test_stages_on_real_shards(tmp_path, monkeypatch):
     _, dataset, _ = build_small_dataset(tmp_path)
     params = fake_params(epochs=1, models=["CNN5D"], max_train_samples=64)
     for stage in (train_stage, evaluate_stage):
-        monkeypatch.setattr(stage, "params_or_exit", lambda path: params)
+        monkeypatch.setattr("stages._common.load_params", lambda path: params)
     train_stage.main(["--model", "CNN5D", "--dataset", str(dataset),
                       "--out", str(tmp_path / "models" / "CNN5D")])
     out = tmp_path / "eval"

@@ -241,7 +241,7 @@ def fake_params(**train_changes):
 
 
 def patch_stage(monkeypatch, module, params, seed=0):
-    monkeypatch.setattr(module, "params_or_exit", lambda path: params)
+    monkeypatch.setattr("stages._common.load_params", lambda path: params)
     monkeypatch.setattr(module, "open_split", lambda dataset, split, model, depth_max_m:
                         quadrant_data(24, 1 if model == "CNNDepth" else 2,
                                       seed + ("train", "val", "test").index(split)))
