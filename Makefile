@@ -7,13 +7,17 @@ STAMP  := $(VENV)/.installed
 export NUMBA_THREADING_LAYER := omp
 export PATH := $(CURDIR)/$(BIN):$(PATH)
 
-.PHONY: repro test venv system-deps bench clean-venv
+.PHONY: repro test lint venv system-deps bench clean-venv
 
 repro: venv
 	dvc repro
 
 test: venv
+	$(BIN)/ruff check --no-cache .
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile
+
+lint: venv
+	$(BIN)/ruff check --no-cache .
 
 bench: venv
 	$(BIN)/python bench/render.py

@@ -6,16 +6,22 @@ stages:
     do:
       cmd: python -m stages.scenes --room ${key} --out data/scenes/${key}
       deps:
-        - stages/scenes.py
         - stages/_common.py
-        - nbv/scenes.py
-        - nbv/procedural.py
+        - stages/scenes.py
+        - nbv/camera.py
         - nbv/config.py
+        - nbv/io.py
+        - nbv/names.py
+        - nbv/procedural.py
+        - nbv/render.py
+        - nbv/runner.py
+        - nbv/scenes.py
       params:
         - base.seed
         - base.sphere
         - base.depth_min_m
         - base.depth_max_m
+        - samples.free_margin_m
         - scenes.procedural
         - scenes.procedural_rooms.${key}
       outs:
@@ -27,14 +33,21 @@ stages:
       cmd: python -m stages.scenes --room ${key} --out data/scenes/${key}
       deps:
         - ${item.path}
-        - stages/scenes.py
         - stages/_common.py
-        - nbv/scenes.py
+        - stages/scenes.py
+        - nbv/camera.py
         - nbv/config.py
+        - nbv/io.py
+        - nbv/names.py
+        - nbv/procedural.py
+        - nbv/render.py
+        - nbv/runner.py
+        - nbv/scenes.py
       params:
         - base.sphere
         - base.depth_min_m
         - base.depth_max_m
+        - samples.free_margin_m
         - scenes.mesh_rooms.${key}
       outs:
         - data/scenes/${key}
@@ -45,10 +58,17 @@ stages:
       cmd: python -m stages.render --room ${item} --scene data/scenes/${item} --out data/renders/${item}
       deps:
         - data/scenes/${item}
-        - stages/render.py
         - stages/_common.py
-        - nbv/render.py
+        - stages/render.py
+        - nbv/camera.py
+        - nbv/config.py
         - nbv/frames.py
+        - nbv/io.py
+        - nbv/names.py
+        - nbv/procedural.py
+        - nbv/render.py
+        - nbv/runner.py
+        - nbv/scenes.py
         - nbv/views.py
       params:
         - base.camera
@@ -68,13 +88,24 @@ stages:
       deps:
         - data/scenes/${item}
         - data/renders/${item}
-        - stages/samples.py
         - stages/_common.py
-        - nbv/samples.py
-        - nbv/samplefile.py
-        - nbv/volume.py
-        - nbv/utility.py
+        - stages/samples.py
+        - nbv/camera.py
+        - nbv/config.py
+        - nbv/frames.py
+        - nbv/io.py
+        - nbv/names.py
         - nbv/oracle.py
+        - nbv/procedural.py
+        - nbv/render.py
+        - nbv/room_volume.py
+        - nbv/runner.py
+        - nbv/samplefile.py
+        - nbv/samples.py
+        - nbv/scenes.py
+        - nbv/utility.py
+        - nbv/views.py
+        - nbv/volume.py
       params:
         - base.seed
         - base.voxel_size_m
@@ -88,11 +119,17 @@ stages:
     cmd: python -m stages.dataset --samples data/samples --out data/dataset --manifest metrics/dataset.json
     deps:
       - data/samples
-      - stages/dataset.py
       - stages/_common.py
+      - stages/dataset.py
+      - nbv/camera.py
+      - nbv/config.py
       - nbv/dataset.py
-      - nbv/shards.py
+      - nbv/io.py
+      - nbv/names.py
       - nbv/samplefile.py
+      - nbv/shards.py
+      - nbv/utility.py
+      - nbv/volume.py
     params:
       - base.seed
       - base.depth_max_m
@@ -111,13 +148,21 @@ stages:
       deps:
         - data/dataset/train
         - data/dataset/val
-        - stages/train.py
         - stages/_common.py
-        - nbv/train.py
-        - nbv/nets.py
+        - stages/train.py
+        - nbv/camera.py
+        - nbv/checkpoint.py
+        - nbv/config.py
         - nbv/inputs.py
+        - nbv/io.py
+        - nbv/names.py
+        - nbv/nets.py
         - nbv/resnet.py
+        - nbv/samplefile.py
         - nbv/shards.py
+        - nbv/train.py
+        - nbv/utility.py
+        - nbv/volume.py
       params:
         - base.seed
         - base.depth_max_m
@@ -140,13 +185,21 @@ stages:
     deps:
       - models
       - data/dataset/test
-      - stages/evaluate.py
       - stages/_common.py
+      - stages/evaluate.py
+      - nbv/camera.py
+      - nbv/checkpoint.py
+      - nbv/config.py
       - nbv/evaluate.py
-      - nbv/train.py
-      - nbv/nets.py
       - nbv/inputs.py
+      - nbv/io.py
+      - nbv/names.py
+      - nbv/nets.py
+      - nbv/resnet.py
+      - nbv/samplefile.py
       - nbv/shards.py
+      - nbv/utility.py
+      - nbv/volume.py
     params:
       - base.seed
       - base.depth_max_m
@@ -170,21 +223,33 @@ stages:
       - data/renders
       - data/samples
       - models
-      - stages/explore.py
       - stages/_common.py
+      - stages/explore.py
+      - nbv/camera.py
+      - nbv/checkpoint.py
+      - nbv/config.py
       - nbv/explore.py
-      - nbv/strategies.py
       - nbv/explore_report.py
-      - nbv/samples.py
-      - nbv/volume.py
-      - nbv/utility.py
-      - nbv/oracle.py
-      - nbv/views.py
+      - nbv/explore_room.py
       - nbv/frames.py
-      - nbv/scenes.py
       - nbv/inputs.py
+      - nbv/io.py
+      - nbv/names.py
       - nbv/nets.py
-      - nbv/train.py
+      - nbv/oracle.py
+      - nbv/procedural.py
+      - nbv/render.py
+      - nbv/resnet.py
+      - nbv/room_volume.py
+      - nbv/runner.py
+      - nbv/samplefile.py
+      - nbv/samples.py
+      - nbv/scenes.py
+      - nbv/shards.py
+      - nbv/strategies.py
+      - nbv/utility.py
+      - nbv/views.py
+      - nbv/volume.py
     params:
       - base
       - samples.pixel_stride

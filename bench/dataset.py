@@ -30,8 +30,8 @@ import h5py  # noqa: E402
 import numpy as np  # noqa: E402
 
 from nbv.dataset import DatasetConfig, build_dataset  # noqa: E402
-from nbv.samplefile import SAMPLES_FILE, write_samples  # noqa: E402
 from nbv.inputs import ShardDataset  # noqa: E402
+from nbv.samplefile import SAMPLES_FILE, write_samples  # noqa: E402
 from nbv.shards import SCHEMA, read_shard, write_shard  # noqa: E402
 from nbv.utility import resize_input, scaled_depth_input  # noqa: E402
 from tests.fixtures_samples import DEFAULT_CAMERA, synthetic_room_arrays  # noqa: E402

@@ -40,11 +40,11 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from nbv.camera import Camera
+from nbv.camera import Camera  # noqa: E402
 from nbv.config import load_params  # noqa: E402
 from nbv.explore import Simulator, run_episode  # noqa: E402
 from nbv.explore_room import load_room, make_room  # noqa: E402
-from nbv.inputs import CNN_MODELS, MODEL_INPUTS  # noqa: E402
+from nbv.names import CNN_MODELS, MODEL_INPUTS  # noqa: E402
 from nbv.strategies import StrategySkipped, build_strategies, load_network  # noqa: E402
 from nbv.utility import utility_map, utility_map_reference  # noqa: E402
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 os.environ.setdefault("NUMBA_THREADING_LAYER", "omp")
 
-# Horizontal views about 72 degrees apart (DESIGN.md section 10), straight up and down.
+# Horizontal views about 72 degrees apart (docs/method.md section 10), straight up and down.
 DEFAULT_SHOW_VIEWS = (32, 43, 140, 144, 45, 12, 18, 23)
 
 
@@ -43,8 +43,8 @@ def show_sample(args) -> Path:
 
     from .config import load_params
     from .frames import FRAMES_FILE, read_frames
-    from .samplefile import SAMPLES_FILE
     from .room_volume import DOME_FILE, read_dome
+    from .samplefile import SAMPLES_FILE
     from .viz import sample_png
     from .volume import OCCUPIED, empty_state, integrate, sphere_free_voxels
 

@@ -32,7 +32,7 @@ class ConfigError(ValueError):
 # --------------------------------------------------------------------------- #
 @dataclass(frozen=True)
 class Sphere:
-    """The capture sphere of DESIGN.md section 2."""
+    """The capture sphere of docs/method.md section 2."""
 
     radius_m: float
     neighbour_radius_m: float
@@ -66,7 +66,7 @@ class Base:
 
 @dataclass(frozen=True)
 class Procedural:
-    """Generator settings shared by all procedural rooms (DESIGN.md section 3)."""
+    """Generator settings shared by all procedural rooms (docs/method.md section 3)."""
 
     side_m: tuple[float, float]
     """Range of the footprint's bounding-box sides, metres."""
@@ -76,7 +76,7 @@ class Procedural:
     """Range (inclusive) of furniture pieces per room."""
     wall_thickness_m: float
     clearance_m: float
-    """Free space required around the capture centre (DESIGN.md: at least 0.5 m)."""
+    """Free space required around the capture centre (docs/method.md: at least 0.5 m)."""
 
     def validate(self, key: str) -> None:
         for name in ("side_m", "height_m", "n_furniture"):
@@ -154,7 +154,7 @@ class Render:
 
 @dataclass(frozen=True)
 class Samples:
-    """The samples stage (DESIGN.md sections 5 to 7)."""
+    """The samples stage (docs/method.md sections 5 to 7)."""
 
     levels: tuple[float, ...]
     """Reconstruction levels: the share of a view's neighbours in its history."""
@@ -319,17 +319,18 @@ class Evaluate:
 
 @dataclass(frozen=True)
 class Explore:
-    """The exploration benchmark (DESIGN.md section 10)."""
+    """The exploration benchmark (docs/method.md section 10)."""
 
     rooms: tuple[str, ...]
     """Rooms held out for exploration: never in the dataset."""
     starts: tuple[int, ...]
-    """Start views of every run (DESIGN.md section 10: horizontal, about 72 degrees apart);
+    """Start views of every run (docs/method.md section 10: horizontal, about 72 degrees apart);
     each must be a view id of the room's sphere (checked at run time)."""
     steps: int
     """Moves per run; coverage is recorded after the start view and after every move."""
     strategies: tuple[str, ...]
-    """Strategies to run: ``nbv.names.HANDCRAFTED_STRATEGIES`` and model names (models/<name>/model.pt)."""
+    """Strategies to run: ``nbv.names.HANDCRAFTED_STRATEGIES`` and model names
+    (``models/<name>/model.pt``)."""
     count_pixel_stride: int
     """Count casts the depth camera's pixel rays at rows/columns 0, s, 2s, ... of the image."""
     combgain_ray_stride: int

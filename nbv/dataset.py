@@ -1,4 +1,4 @@
-"""The dataset: gather, balance, split and shard the training rooms' samples (DESIGN.md §8).
+"""The dataset: gather, balance, split and shard the training rooms' samples (docs/method.md §8).
 
 Pure library code (no DVC): ``stages/dataset.py`` is its command line.
 
@@ -34,8 +34,8 @@ from . import __version__
 from .config import ConfigError
 from .config import Dataset as DatasetConfig
 from .io import write_json
-from .samplefile import SAMPLES_FILE, SamplesError, read_samples
 from .names import DIRECTIONS
+from .samplefile import SAMPLES_FILE, SamplesError, read_samples
 from .shards import SCHEMA, SHARD_SCHEMA, SPLITS, write_shard
 
 MANIFEST_FILE = "manifest.json"

@@ -21,9 +21,8 @@ import numpy as np
 from .io import pyplot, save_png
 from .names import DIRECTIONS
 
-
 # The paper's Table 1 (test set): recall up, down, left, right; average precision,
-# recall, F1. CNN rows as DESIGN.md section 9, MLP rows from the paper's table.
+# recall, F1. CNN rows as docs/method.md section 9, MLP rows from the paper's table.
 PAPER_TABLE1: dict[str, tuple[float, float, float, float, float, float, float]] = {
     "CNNDepth": (0.469, 0.58, 0.32, 0.41, 0.446, 0.445, 0.445),
     "CNNUtility": (0.719, 0.830, 0.450, 0.528, 0.651, 0.632, 0.624),

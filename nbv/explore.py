@@ -1,4 +1,4 @@
-"""The exploration simulator and benchmark runs (DESIGN.md section 10). Library; no DVC.
+"""The exploration simulator and benchmark runs (docs/method.md section 10). Library; no DVC.
 
 A run starts at view ``start`` and makes ``steps`` moves:
 
@@ -20,7 +20,7 @@ order, and exactly the state the dataset's samples are computed on (the samples
 stage observes the frames with the same grid, ``samples.pixel_stride`` and free
 sphere); revisiting a view adds nothing.
 
-Coverage (DESIGN.md section 5) = |occupied ∩ dome surface| / |dome surface|, kept
+Coverage (docs/method.md section 5) = |occupied ∩ dome surface| / |dome surface|, kept
 incrementally: a voxel newly occupied counts when it is a dome voxel (with the union
 rule every occupied voxel is one; the mask is applied anyway). The dome surface is
 the samples stage's ``dome.npz``, checked against the room's observations.
@@ -38,8 +38,8 @@ import numpy as np
 
 from .config import ConfigError
 from .explore_room import ExploreError, ExploreRoom
-from .strategies import Strategy
 from .names import DIRECTIONS
+from .strategies import Strategy
 from .views import NO_MOVE
 from .volume import empty_state
 

@@ -16,7 +16,7 @@ file                     content
                          map included, beside the paper's Table 3
 ``timing.json``          the same numbers, machine-readable
 ``trajectories.png``     one run per strategy on the unrolled dome
-``findings.md``          each finding of DESIGN.md section 10: holds or not, with numbers
+``findings.md``          each finding of docs/method.md section 10: holds or not, with numbers
 ``metrics.json``         final coverage and AUC per strategy (``dvc metrics``) and the
                          names of the skipped strategies
 =======================  ==================================================================
@@ -181,7 +181,7 @@ def _missing(summaries, names, skipped) -> str:
 
 
 def findings(summaries: dict[str, StrategySummary], skipped: dict[str, str], cfg) -> list[Finding]:
-    """The findings of DESIGN.md section 10 on our runs. "A beats B": A's mean final
+    """The findings of docs/method.md section 10 on our runs. "A beats B": A's mean final
     coverage and mean AUC are both higher (one of the two: partly). ``cfg`` is the
     ``explore`` section (``early_step``, ``close_margin``, ``approach_ratio``)."""
     S = summaries
@@ -263,7 +263,7 @@ def findings_md(summaries: dict[str, StrategySummary], skipped: dict[str, str], 
                 context: dict) -> str:
     """``findings.md``: the verdicts, then the table they come from."""
     k = cfg.early_step
-    lines = ["# Exploration findings (DESIGN.md section 10)", "",
+    lines = ["# Exploration findings (docs/method.md section 10)", "",
              f"Rooms {', '.join(context['rooms'])} (held out from training), starts "
              f"{', '.join(map(str, context['starts']))}, {context['steps']} moves per run, "
              f"{context['runs_per_strategy']} runs per strategy. Coverage = |occupied ∩ dome| / "

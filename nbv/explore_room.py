@@ -1,5 +1,5 @@
 """A room ready to explore: its view graph, per-frame observations, dome and each
-view's network depth inputs (DESIGN.md section 10). Read by the simulator
+view's network depth inputs (docs/method.md section 10). Read by the simulator
 (``nbv.explore``) and the strategies (``nbv.strategies``)."""
 
 from __future__ import annotations

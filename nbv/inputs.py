@@ -1,4 +1,4 @@
-"""The models' inputs (DESIGN.md section 9): recipes, and the reader of the dataset.
+"""The models' inputs (docs/method.md section 9): recipes, and the reader of the dataset.
 
 Input channels (each 64 x 64 float32) per model; depth enters as metres / depth_max_m:
 
@@ -148,7 +148,7 @@ def subset(n: int, cap: int | None, rng: np.random.Generator) -> np.ndarray:
 
 
 class ShardDataset:
-    """In-memory samples of some shards, yielding any model's inputs (DESIGN.md §9).
+    """In-memory samples of some shards, yielding any model's inputs (docs/method.md §9).
 
     A map-style torch dataset (``__len__``, ``__getitem__``, ``__getitems__``: what
     ``torch.utils.data.DataLoader`` calls). It does not subclass

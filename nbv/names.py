@@ -1,6 +1,6 @@
 """Tables of names the whole package shares (a leaf module: imports nothing of ours).
 
-The four move directions, the models and their input channel recipes (DESIGN.md
+The four move directions, the models and their input channel recipes (docs/method.md
 section 9; how a recipe becomes arrays is ``nbv.inputs.build_inputs``), and the
 exploration strategies that need no trained model.
 """

@@ -1,4 +1,4 @@
-"""Models of the paper's ablation (DESIGN.md section 9).
+"""Models of the paper's ablation (docs/method.md section 9).
 
 One ``ExHistCNN`` configured by its input channels serves every CNN; the MLP variants
 put a frozen ResNet-101 feature extractor in front of a 4-layer MLP. The input

@@ -1,4 +1,4 @@
-"""OracleDepth2 look-ahead gains and labels (DESIGN.md section 7).
+"""OracleDepth2 look-ahead gains and labels (docs/method.md section 7).
 
 For each direction m of a sample (view v, history H): integrate the true depth of
 the views one and two moves away in direction m into a copy of the history;

@@ -1,4 +1,4 @@
-"""Seeded procedural furnished rooms (DESIGN.md section 3).
+"""Seeded procedural furnished rooms (docs/method.md section 3).
 
 ``generate_room`` builds one closed room from a seed: a rectangular or L-shaped
 footprint, a floor slab, a ceiling slab, walls along every footprint edge with real
@@ -7,7 +7,7 @@ pure function of its arguments: all randomness comes from one
 ``np.random.default_rng(seed)`` created inside, so the same arguments give bitwise
 identical vertices and faces.
 
-Conventions (world frame of DESIGN.md section 1: metres, right-handed, z up):
+Conventions (world frame of docs/method.md section 1: metres, right-handed, z up):
 
 * The footprint is the *interior* floor polygon, counter-clockwise, axis-aligned,
   its bounding box from (0, 0) to (W, D). The floor's top is at z = 0, the ceiling's

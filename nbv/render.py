@@ -1,4 +1,4 @@
-"""Depth rendering behind one signature (DESIGN.md section 4).
+"""Depth rendering behind one signature (docs/method.md section 4).
 
 Both backends return float32 **z-depth** in metres with 0 for no return (the ray
 missed, or the hit is nearer than ``depth_min_m`` or farther than ``depth_max_m``).

@@ -1,22 +1,22 @@
 """A plain ResNet-101 and the frozen per-channel feature extractor of the MLP models.
 
-The network is torchvision's ``resnet101`` re-written here. torchvision itself is
-not a dependency: PyPI's torchvision 0.28.0 (the release paired with torch 2.13.0)
-is built against torch's CUDA libraries and does not import beside the CPU build of
-torch the project pins ("operator torchvision::nms does not exist"). The layout: Bottleneck blocks [3, 4, 23, 3], stride on the 3 x 3 convolution
-("ResNet v1.5"), and torchvision's parameter names, so the state dict file of an
-ImageNet-trained torchvision ``resnet101`` (``resnet101-63fe2227.pth`` or
-``resnet101-cd907fc2.pth`` from download.pytorch.org/models/, saved with
-``torch.save(model.state_dict(), path)``) loads with ``strict=True``.
+The network is torchvision's ``resnet101`` re-written here: Bottleneck blocks
+[3, 4, 23, 3], stride on the 3 x 3 convolution ("ResNet v1.5") and torchvision's
+parameter names, so the state dict file of an ImageNet-trained torchvision
+``resnet101`` (``resnet101-63fe2227.pth`` or ``resnet101-cd907fc2.pth`` from
+download.pytorch.org/models/) loads with ``strict=True``. torchvision itself is not a
+dependency: PyPI's torchvision 0.28.0 (the release paired with torch 2.13.0) is built
+against torch's CUDA libraries and does not import beside the CPU build of torch the
+project pins ("operator torchvision::nms does not exist").
 
 The weights are a local file the user names in ``params.yaml``
 (``train.mlp_weights_path``), or ``imagenet``: torchvision's own ImageNet file
-(``IMAGENET_URL``), downloaded into torch's hub cache when the machine is online. Without one the MLP
-models are skipped with :class:`MissingWeights`; they are never run with random
-weights. The only randomly initialised ResNet is the one the tests build to check the
-loader.
+(``IMAGENET_URL``), downloaded into torch's hub cache when the machine is online.
+Without weights the MLP models are skipped with :class:`MissingWeights`; they are
+never run with random weights. The only randomly initialised ResNet is the one the
+tests build to check the loader.
 
-Feature extraction (DESIGN.md section 9, the paper's section 4.1): each 64 x 64 input
+Feature extraction (docs/method.md section 9, the paper's section 4.1): each 64 x 64 input
 channel, values in [0, 1], is replicated to 3 channels, normalised with the ImageNet
 mean and standard deviation, optionally resized (bilinear) to ``input_size``, and run
 through the network up to the global average pool: 2048 features per channel. The

@@ -1,4 +1,4 @@
-"""A room's voxel volume and its dome (DESIGN.md sections 5 and 6).
+"""A room's voxel volume and its dome (docs/method.md sections 5 and 6).
 
 The room's grid, the voxels free from the start (the capture sphere) and what every
 frame observes, computed once (``observe_room``, spread like ``nbv.runner.map_chunks``);
@@ -17,8 +17,15 @@ import numpy as np
 from .camera import Camera
 from .io import atomic_path
 from .runner import map_chunks
-from .volume import (FrameObservations, Grid, dome_surface, make_grid, observe_lists,
-                     pack_observations, sphere_free_voxels)
+from .volume import (
+    FrameObservations,
+    Grid,
+    dome_surface,
+    make_grid,
+    observe_lists,
+    pack_observations,
+    sphere_free_voxels,
+)
 
 DOME_FILE = "dome.npz"
 

@@ -1,4 +1,4 @@
-"""Samples of one room: histories, utility maps, OracleDepth2 labels (DESIGN.md section 7).
+"""Samples of one room: histories, utility maps, OracleDepth2 labels (docs/method.md section 7).
 
 For each view v and reconstruction level l: k = round(l * |N(v)|) neighbours (half
 up). If C(|N(v)|, k) <= ``max_combinations`` every combination is taken (in
@@ -31,11 +31,10 @@ import numpy as np
 
 from .camera import Camera
 from .oracle import gains_from_bits, label_from_gains, lookahead_frames
-from .samplefile import MAX_HISTORY, SAMPLE_KEYS
-from .utility import (ViewRays, resize_input, scaled_depth_input, utility_input,
-                      utility_map_reference)
 from .room_volume import RoomVolume
 from .runner import map_chunks
+from .samplefile import MAX_HISTORY, SAMPLE_KEYS
+from .utility import ViewRays, resize_input, scaled_depth_input, utility_input, utility_map_reference
 from .volume import OCCUPIED, FrameObservations, Grid, empty_state, integrate
 
 

@@ -1,6 +1,6 @@
 """Scenes: procedural rooms and user meshes, normalised to the world frame.
 
-World frame (DESIGN.md section 1): metres, right-handed, z up. A user mesh is
+World frame (docs/method.md section 1): metres, right-handed, z up. A user mesh is
 rotated so that its ``up_axis`` becomes +z and scaled by ``unit_scale`` (metres
 per mesh unit); it is not translated, so coordinates a user reads in their mesh
 (scaled and rotated) are coordinates here. Every scene has a capture centre: the
@@ -80,7 +80,7 @@ class Scene:
 
 def min_capture_clearance_m(base: Base, free_margin_m: float) -> float:
     """Smallest free distance around the capture centre: the sphere radius, the free
-    margin of DESIGN.md section 5 (``samples.free_margin_m``) and the sensor's near
+    margin of docs/method.md section 5 (``samples.free_margin_m``) and the sensor's near
     limit."""
     return base.sphere.radius_m + free_margin_m + base.depth_min_m
 

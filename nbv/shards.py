@@ -1,4 +1,4 @@
-"""The dataset's HDF5 shards: schema, writer, reader, checks (DESIGN.md section 8).
+"""The dataset's HDF5 shards: schema, writer, reader, checks (docs/method.md section 8).
 
 A shard holds N balanced samples of one split (train, val or test). The schema is
 ``SCHEMA`` (one entry per array: per-sample shape, dtype, unit, meaning) and

@@ -1,4 +1,4 @@
-"""Next-best-view strategies of the exploration benchmark (DESIGN.md section 10).
+"""Next-best-view strategies of the exploration benchmark (docs/method.md section 10).
 
 A strategy scores the four directions (up, down, left, right, ``nbv.names.DIRECTIONS``)
 at the current view from the current voxel state; higher is better. The simulator

@@ -1,4 +1,4 @@
-"""Training the models of the paper's ablation (DESIGN.md section 9). Library; no DVC.
+"""Training the models of the paper's ablation (docs/method.md section 9). Library; no DVC.
 
 ``train_model`` trains one model with SGD (the paper: learning rate 1e-3, momentum
 0.9) on any data object of the :class:`Data` protocol and writes, into ``out_dir``:

@@ -1,4 +1,4 @@
-"""Utility maps (the history encoding) and their partitions (DESIGN.md sections 6, 7).
+"""Utility maps (the history encoding) and their partitions (docs/method.md sections 6, 7).
 
 The one place that defines the map's angular grid, the triangular and half-plane
 partitions, and the 64 x 64 network inputs. The samples stage, the dataset reader
@@ -98,7 +98,7 @@ def utility_input(utility_map: np.ndarray, size: int = INPUT_SIZE) -> np.ndarray
 
 def scaled_depth_box(camera: Camera, size: int = INPUT_SIZE) -> tuple[int, int, int, int]:
     """(row0, row1, col0, col1) of the box the camera frustum covers in a size x size
-    utility input, edges rounded to the nearest pixel boundary (DESIGN.md section 7).
+    utility input, edges rounded to the nearest pixel boundary (docs/method.md section 7).
 
     For the default camera: columns 13.75..51.18 -> 14..51, rows 14.55..46.48 -> 15..46.
     """

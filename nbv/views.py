@@ -1,6 +1,6 @@
 """The 642 viewpoints on the capture sphere, their neighbours and the four moves.
 
-Conventions (DESIGN.md section 2, pinned by ``tests/test_views.py``):
+Conventions (docs/method.md section 2, pinned by ``tests/test_views.py``):
 
 * Views are the vertices of ``trimesh.creation.icosphere(subdivisions=3)`` in its
   vertex order, scaled to ``radius_m`` and translated to the capture centre.

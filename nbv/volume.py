@@ -1,4 +1,4 @@
-"""The three-state voxel volume (DESIGN.md section 5).
+"""The three-state voxel volume (docs/method.md section 5).
 
 A dense grid of ``voxel_size_m`` voxels anchored at the world origin (voxel index =
 floor(p / voxel_size_m)), covering the mesh bounds padded by one voxel, intersected

@@ -9,14 +9,13 @@ from __future__ import annotations
 
 import time
 
-from stages._common import exit_on, stage_args
-
 from nbv.config import ConfigError
 from nbv.dataset import DatasetError, build_dataset
 from nbv.io import atomic_dir, write_json
-from nbv.samplefile import SamplesError
 from nbv.names import DIRECTIONS
+from nbv.samplefile import SamplesError
 from nbv.shards import SPLITS
+from stages._common import exit_on, stage_args
 
 
 def main(argv=None) -> None:

@@ -6,14 +6,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from stages._common import exit_on, stage_args
-
+from nbv.checkpoint import CheckpointError, ModelSkipped, load_trained, model_seed, resolve_device
 from nbv.evaluate import confusion_png, evaluate_model, markdown_table
+from nbv.inputs import open_split
 from nbv.io import atomic_dir, write_json
 from nbv.resnet import MissingWeights
-from nbv.checkpoint import (CheckpointError, ModelSkipped, load_trained, model_seed,
-                            resolve_device)
-from nbv.inputs import open_split
+from stages._common import exit_on, stage_args
 
 
 def main(argv=None) -> None:

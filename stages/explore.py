@@ -8,16 +8,15 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from stages._common import exit_on, stage_args
-
 from nbv.config import ConfigError
 from nbv.explore import run_room, summarise, trajectories
-from nbv.explore_room import ExploreError, load_room
 from nbv.explore_report import write_report
+from nbv.explore_room import ExploreError, load_room
 from nbv.frames import FramesError
 from nbv.io import atomic_dir
 from nbv.scenes import SceneError
 from nbv.volume import VolumeError
+from stages._common import exit_on, stage_args
 
 
 def main(argv=None) -> None:
@@ -30,12 +29,13 @@ def main(argv=None) -> None:
     base, cfg = params.base, params.explore
     import torch
 
-    from nbv.strategies import build_strategies
     from nbv.checkpoint import CheckpointError
+    from nbv.strategies import build_strategies
 
     torch.set_num_threads(1)  # decisions are timed on one core
     t0 = time.perf_counter()
-    with exit_on(ConfigError, ExploreError, SceneError, FramesError, VolumeError, CheckpointError, OSError):
+    with exit_on(ConfigError, ExploreError, SceneError, FramesError, VolumeError,
+                 CheckpointError, OSError):
         strategies, skipped = build_strategies(cfg.strategies, cfg, args.models,
                                                params.train.mlp_weights_path)
         for name, why in skipped.items():

@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import time
 
-from stages._common import exit_on, stage_args
-
 from nbv.config import section_hash
 from nbv.frames import FRAMES_FILE, write_frames
 from nbv.io import atomic_dir
 from nbv.render import render_views
 from nbv.scenes import SceneError, read_scene
 from nbv.views import make_view_graph
+from stages._common import exit_on, stage_args
 
 
 def main(argv=None) -> None:

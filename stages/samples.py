@@ -4,16 +4,15 @@ from __future__ import annotations
 
 import time
 
-from stages._common import exit_on, stage_args
-
 from nbv.config import section_hash
 from nbv.frames import FRAMES_FILE, FramesError, read_frames
 from nbv.io import atomic_dir, write_json
-from nbv.samplefile import SAMPLES_FILE, write_samples
 from nbv.room_volume import DOME_FILE, room_volume, write_dome
+from nbv.samplefile import SAMPLES_FILE, write_samples
 from nbv.samples import build_room_samples, summarise
 from nbv.scenes import SceneError, read_scene
 from nbv.volume import VolumeError
+from stages._common import exit_on, stage_args
 
 
 def main(argv=None) -> None:

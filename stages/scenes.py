@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-
-from stages._common import exit_on, stage_args
-
 from nbv.io import atomic_dir
 from nbv.scenes import SceneError, build_scene, write_scene
+from stages._common import exit_on, stage_args
 
 
 def main(argv=None) -> None:

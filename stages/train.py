@@ -9,14 +9,13 @@ from __future__ import annotations
 
 import sys
 
-from stages._common import exit_on, stage_args
-
+from nbv.checkpoint import model_seed
+from nbv.inputs import open_split
 from nbv.io import atomic_dir
 from nbv.names import MLP_MODELS
 from nbv.resnet import MissingWeights, WeightsError, require_weights
-from nbv.checkpoint import model_seed
-from nbv.inputs import open_split
 from nbv.train import train_model, write_skipped
+from stages._common import exit_on, stage_args
 
 
 def main(argv=None) -> None:

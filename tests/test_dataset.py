@@ -1,4 +1,4 @@
-"""The dataset stage: gather, balance, split, shard, manifest (DESIGN.md section 8)."""
+"""The dataset stage: gather, balance, split, shard, manifest (docs/method.md section 8)."""
 
 from types import SimpleNamespace
 
@@ -6,8 +6,15 @@ import numpy as np
 import pytest
 
 from nbv.config import ConfigError, from_dict
-from nbv.dataset import (DatasetConfig, DatasetError, assign_rooms, balance, gather,
-                         split_by_sample, split_counts)
+from nbv.dataset import (
+    DatasetConfig,
+    DatasetError,
+    assign_rooms,
+    balance,
+    gather,
+    split_by_sample,
+    split_counts,
+)
 from nbv.samplefile import SAMPLES_FILE, read_samples
 from nbv.shards import SCHEMA, SPLITS, read_shard
 

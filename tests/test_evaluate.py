@@ -6,11 +6,20 @@ import numpy as np
 import pytest
 import torch
 
-from nbv.names import DIRECTIONS
-from nbv.evaluate import (PAPER_TABLE1, accuracy, classification_metrics,
-                          confusion_matrix, confusion_png, evaluate_model, f1_per_class,
-                          markdown_table, precision_per_class, recall_per_class)
 from nbv.checkpoint import CheckpointError
+from nbv.evaluate import (
+    PAPER_TABLE1,
+    accuracy,
+    classification_metrics,
+    confusion_matrix,
+    confusion_png,
+    evaluate_model,
+    f1_per_class,
+    markdown_table,
+    precision_per_class,
+    recall_per_class,
+)
+from nbv.names import DIRECTIONS
 from nbv.train import train_model
 
 from .test_train import config, fake_params, patch_stage, quadrant_data
@@ -138,7 +147,7 @@ def test_evaluate_stage(tmp_path, monkeypatch):
 
 
 def test_stages_on_real_shards(tmp_path, monkeypatch):
-    """train and evaluate read the dataset stage's shards (nbv.shards.ShardDataset)."""
+    """train and evaluate read the dataset stage's shards (nbv.inputs.ShardDataset)."""
     import stages.evaluate as evaluate_stage
     import stages.train as train_stage
 

@@ -17,23 +17,28 @@ import yaml
 
 from nbv.config import ConfigError, Explore, from_dict
 from nbv.explore import Simulator, choose_move, run_episode, run_room, summarise, trajectories
-from nbv.explore_room import make_room
 from nbv.explore_report import findings, write_report
+from nbv.explore_room import make_room
 from nbv.inputs import build_inputs, sources
-from nbv.names import MODEL_INPUTS
-from nbv.names import HANDCRAFTED_STRATEGIES
+from nbv.names import HANDCRAFTED_STRATEGIES, MODEL_INPUTS
 from nbv.oracle import lookahead_frames
 from nbv.render import render_views
 from nbv.room_volume import observe_room
 from nbv.samples import RoomContext, process_views, view_inputs
 from nbv.scenes import build_scene
-from nbv.strategies import (OracleDepth, build_strategies, count_unknown,
-                            count_unknown_reference, lookahead, pixel_rays_unit)
+from nbv.strategies import (
+    OracleDepth,
+    build_strategies,
+    count_unknown,
+    count_unknown_reference,
+    lookahead,
+    pixel_rays_unit,
+)
 from nbv.utility import utility_map, utility_map_reference
 from nbv.views import ViewGraph, make_view_graph
+from nbv.volume import coverage, make_grid, sphere_free_voxels
 
 from .conftest import ROOT
-from nbv.volume import coverage, make_grid, sphere_free_voxels
 
 LEVELS = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
 SEED = 2020
@@ -52,8 +57,8 @@ def explore_cfg(**kw) -> Explore:
 
 def write_random_checkpoint(folder, name: str, seed: int = 0) -> None:
     """A schema-valid checkpoint of a randomly initialised network (not trained)."""
-    from nbv.nets import config_to_dict, make_model
     from nbv.checkpoint import CHECKPOINT_FILE, CHECKPOINT_SCHEMA
+    from nbv.nets import config_to_dict, make_model
 
     with torch.random.fork_rng():
         torch.manual_seed(seed)

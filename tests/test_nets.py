@@ -8,10 +8,24 @@ import torch
 
 from nbv.inputs import n_channels
 from nbv.names import CNN_MODELS, MLP_MODELS, MODEL_INPUTS
-from nbv.nets import (ExHistCNN, ExHistMLP, MLPConfig, for_inference, make_model,
-                      model_from_config, net_config)
-from nbv.resnet import (FEATURE_DIM, MissingWeights, ResNet, ResNetFeatures, WeightsError,
-                        load_resnet101, resnet101)
+from nbv.nets import (
+    ExHistCNN,
+    ExHistMLP,
+    MLPConfig,
+    for_inference,
+    make_model,
+    model_from_config,
+    net_config,
+)
+from nbv.resnet import (
+    FEATURE_DIM,
+    MissingWeights,
+    ResNet,
+    ResNetFeatures,
+    WeightsError,
+    load_resnet101,
+    resnet101,
+)
 
 torch.set_num_threads(1)
 

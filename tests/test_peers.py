@@ -7,8 +7,7 @@ from nbv.camera import Camera
 from nbv.render import render_views
 from nbv.scenes import build_scene
 from nbv.views import make_view_graph
-from nbv.volume import (OCCUPIED, UNKNOWN, frame_rays, make_grid, observe_frames,
-                        sphere_free_voxels)
+from nbv.volume import OCCUPIED, UNKNOWN, frame_rays, make_grid, observe_frames, sphere_free_voxels
 
 
 @pytest.fixture(scope="module")

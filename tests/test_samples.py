@@ -8,8 +8,7 @@ import pytest
 from nbv.oracle import label_from_gains
 from nbv.render import render_views
 from nbv.room_volume import observe_room
-from nbv.samples import (RoomContext, process_views, reference_sample, room_samples,
-                         view_combinations)
+from nbv.samples import RoomContext, process_views, reference_sample, room_samples, view_combinations
 from nbv.scenes import build_scene
 from nbv.utility import scaled_depth_box
 from nbv.views import make_view_graph

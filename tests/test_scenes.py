@@ -6,8 +6,17 @@ import numpy as np
 import pytest
 import trimesh
 
-from nbv.scenes import (SceneError, build_scene, check_mesh_arrays, choose_centre,
-                        load_mesh_file, probe_points, read_scene, validate_centre, write_scene)
+from nbv.scenes import (
+    SceneError,
+    build_scene,
+    check_mesh_arrays,
+    choose_centre,
+    load_mesh_file,
+    probe_points,
+    read_scene,
+    validate_centre,
+    write_scene,
+)
 
 from .conftest import MORSE, box_room, write_mesh
 

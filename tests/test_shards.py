@@ -7,12 +7,10 @@ import numpy as np
 import pytest
 import torch
 
+from nbv.inputs import ShardDataset, n_channels
 from nbv.inspect_cmd import main as inspect_main
-from nbv.inputs import n_channels
 from nbv.names import MODEL_INPUTS
-from nbv.inputs import ShardDataset
-from nbv.shards import (ATTRS, SCHEMA, SHARD_SCHEMA, ShardError, check_shard,
-                        read_shard, write_shard)
+from nbv.shards import ATTRS, SCHEMA, SHARD_SCHEMA, ShardError, check_shard, read_shard, write_shard
 from nbv.utility import triangle_masks
 
 from .conftest import ROOT

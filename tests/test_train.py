@@ -9,12 +9,20 @@ import pytest
 import torch
 
 import nbv.train as train_mod
+from nbv.checkpoint import (
+    CHECKPOINT_SCHEMA,
+    CheckpointError,
+    build_model,
+    check_channels,
+    load_checkpoint,
+    model_seed,
+    predict,
+    resolve_device,
+)
 from nbv.config import ConfigError, from_dict
-from nbv.resnet import resnet101
-from nbv.checkpoint import (CHECKPOINT_SCHEMA, CheckpointError, build_model, check_channels,
-                            load_checkpoint, model_seed, predict, resolve_device)
 from nbv.config import Train as TrainConfig
 from nbv.inputs import ArrayData, find_shards
+from nbv.resnet import resnet101
 from nbv.train import train_model
 
 torch.set_num_threads(1)

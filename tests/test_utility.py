@@ -4,8 +4,17 @@ import numpy as np
 import pytest
 
 from nbv.camera import Camera
-from nbv.utility import (base_gains, half_masks, map_angles_deg, map_rays_cam, resize_input, scaled_depth_box, scaled_depth_input, triangle_masks,
-                         utility_input)
+from nbv.utility import (
+    base_gains,
+    half_masks,
+    map_angles_deg,
+    map_rays_cam,
+    resize_input,
+    scaled_depth_box,
+    scaled_depth_input,
+    triangle_masks,
+    utility_input,
+)
 
 DEFAULT_CAMERA = Camera(640, 480, 520.40, 520.93, 310.12, 265.40)
 

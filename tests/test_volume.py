@@ -5,9 +5,21 @@ import pytest
 
 from nbv.render import render_views
 from nbv.views import make_view_graph
-from nbv.volume import (FREE, OCCUPIED, UNKNOWN, VolumeError, coverage, dome_surface,
-                        empty_state, integrate, integrate_reference, make_grid, observe_frames,
-                        sphere_free_voxels, traverse_reference)
+from nbv.volume import (
+    FREE,
+    OCCUPIED,
+    UNKNOWN,
+    VolumeError,
+    coverage,
+    dome_surface,
+    empty_state,
+    integrate,
+    integrate_reference,
+    make_grid,
+    observe_frames,
+    sphere_free_voxels,
+    traverse_reference,
+)
 
 from .conftest import box_room
 
