@@ -180,6 +180,16 @@ def _missing(summaries, names, skipped) -> str:
     return f"needs {', '.join(gone)} ({why})"
 
 
+def _pairwise(S, a: str, b: str, skipped) -> Finding:
+    """The finding "a beats b" (final coverage and AUC), or "not tested"."""
+    claim = f"{a} beats {b}"
+    miss = _missing(S, (a, b), skipped)
+    if miss:
+        return Finding(claim, "not tested", miss)
+    n, t = _beats(S[a], S[b])
+    return Finding(claim, _verdict(n, 2), t)
+
+
 def findings(summaries: dict[str, StrategySummary], skipped: dict[str, str], cfg) -> list[Finding]:
     """The findings of docs/method.md section 10 on our runs. "A beats B": A's mean final
     coverage and mean AUC are both higher (one of the two: partly). ``cfg`` is the
@@ -200,13 +210,7 @@ def findings(summaries: dict[str, StrategySummary], skipped: dict[str, str], cfg
                            f"{t2}; {t3}; |final OracleDepth2 - OracleDepth3| = {gap:.3f} "
                            f"({'within' if close else 'over'} the {cfg.close_margin} margin)"))
 
-    claim = "BaseGain beats BaseGainRec"
-    miss = _missing(S, ("BaseGain", "BaseGainRec"), skipped)
-    if miss:
-        out.append(Finding(claim, "not tested", miss))
-    else:
-        n, t = _beats(S["BaseGain"], S["BaseGainRec"])
-        out.append(Finding(claim, _verdict(n, 2), t))
+    out.append(_pairwise(S, "BaseGain", "BaseGainRec", skipped))
 
     claim = "CNN2D/CNN5D explore fastest early and approach OracleDepth2"
     cnns = [n for n in ("CNN2D", "CNN5D") if n in S]
@@ -249,13 +253,7 @@ def findings(summaries: dict[str, StrategySummary], skipped: dict[str, str], cfg
                                        for m in sorted(learned, key=lambda m: S[m].final_mean))
                            + f"; lowest final: {worst_final}, lowest AUC: {worst_auc}"))
 
-    claim = "CNN4D beats CNNUtility"
-    miss = _missing(S, ("CNN4D", "CNNUtility"), skipped)
-    if miss:
-        out.append(Finding(claim, "not tested", miss))
-    else:
-        n, t = _beats(S["CNN4D"], S["CNNUtility"])
-        out.append(Finding(claim, _verdict(n, 2), t))
+    out.append(_pairwise(S, "CNN4D", "CNNUtility", skipped))
     return out
 
 

@@ -208,6 +208,17 @@ class Strategy:
         room = self.room
         return utility_map(state, room.grid, room.graph.T_world_cam[view], room.depth_max_m)
 
+    def per_move(self, view: int, score_pose) -> np.ndarray:
+        """(4,) ``score_pose(T_world_cam)`` of the pose each direction moves to, in
+        direction order; ``NO_GAIN`` where the move does not exist."""
+        graph = self.room.graph
+        out = np.full(4, float(NO_GAIN))
+        for m in range(4):
+            j = int(graph.move[view, m])
+            if j != NO_MOVE:
+                out[m] = score_pose(graph.T_world_cam[j])
+        return out
+
 
 class RandomStrategy(Strategy):
     name = "Random"
@@ -264,13 +275,8 @@ class Count(_Stamped):
 
     def scores(self, view, state):
         room = self.room
-        out = np.full(4, float(NO_GAIN))
-        for m in range(4):
-            j = int(room.graph.move[view, m])
-            if j != NO_MOVE:
-                out[m] = count_unknown(state, room.grid, room.graph.T_world_cam[j], self._rays,
-                                       room.depth_max_m, self._stamp, self._next_tag())
-        return out
+        return self.per_move(view, lambda T: count_unknown(
+            state, room.grid, T, self._rays, room.depth_max_m, self._stamp, self._next_tag()))
 
 
 class OracleDepth(_Stamped):
@@ -351,13 +357,8 @@ class CombGain(Strategy):
     def gains(self, view: int, state: np.ndarray) -> np.ndarray:
         """(4,) mean entropy (bits per ray) at each candidate view, -1 without a move."""
         room = self.room
-        out = np.full(4, float(NO_GAIN))
-        for m in range(4):
-            j = int(room.graph.move[view, m])
-            if j != NO_MOVE:
-                out[m] = entropy_gain(state, room.grid, room.graph.T_world_cam[j], self._rays,
-                                      room.depth_max_m)
-        return out
+        return self.per_move(view, lambda T: entropy_gain(state, room.grid, T, self._rays,
+                                                          room.depth_max_m))
 
     def probabilities(self, view: int, state: np.ndarray) -> np.ndarray:
         """(4,) CNNDepth's softmax probabilities of up, down, left, right."""

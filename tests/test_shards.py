@@ -286,11 +286,11 @@ def test_docs_cover_every_key_and_attribute(shard):
 
 
 def test_importing_the_schema_needs_no_torch():
-    # nbv.config imports DatasetConfig from nbv.dataset; stages and the inspector
-    # must not pay for torch (it comes with ShardDataset).
+    # the dataset stage, the inspector and the input recipes must not pay for torch
+    # (a ShardDataset's tensors import it when asked for).
     import subprocess
     import sys
 
-    code = ("import sys, nbv.dataset, nbv.shards, nbv.inspect_cmd; "
+    code = ("import sys, nbv.config, nbv.dataset, nbv.shards, nbv.inputs, nbv.inspect_cmd; "
             "assert 'torch' not in sys.modules, 'torch imported'")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
