@@ -7,7 +7,7 @@ from nbv.config import Camera
 from nbv.render import render_views
 from nbv.scenes import build_scene
 from nbv.views import make_view_graph
-from nbv.volume import (OCCUPIED, UNKNOWN, frame_rays, make_grid, observe_frames,
+from nbv.volume import (FREE, OCCUPIED, UNKNOWN, frame_rays, make_grid, observe_frames,
                         sphere_free_voxels)
 
 
@@ -20,38 +20,92 @@ def room(params):
     T = make_view_graph(scene.centre_m).T_world_cam[::16]
     depth = render_views(scene.mesh, T, cam, 0.1, 5.5)
     grid = make_grid(scene.mesh.bounds, scene.centre_m, 0.2, 5.5, cam, 0.05)
-    obs = observe_frames(grid, depth, T, cam, 5.5, 1,
-                         sphere_free_voxels(grid, scene.centre_m, 0.2))
-    return dict(cam=cam, T=T, depth=depth, grid=grid, state=obs.state(range(len(T))))
+    sphere = sphere_free_voxels(grid, scene.centre_m, 0.2)
+    obs = observe_frames(grid, depth, T, cam, 5.5, 1, sphere)
+    return dict(cam=cam, T=T, depth=depth, grid=grid, sphere=sphere,
+                state=obs.state(range(len(T))))
 
 
-def test_octomap_agrees_on_known_voxels(room):
+def octomap_states(room, prob_miss: float):
+    """OctoMap's states on our grid, fed the rays we integrate: returns as hits, rays
+    without a return as free rays ending at the plane z = 5.5 m (truncated at that
+    point's distance, the end voxel marked free: our traversal includes it), and the
+    free capture sphere. Returns (flat uint8 states on our grid, the number of voxels
+    OctoMap knows outside our grid, how many of those it holds occupied)."""
     octomap = pytest.importorskip("octomap")
+    grid = room["grid"]
     tree = octomap.OcTree(0.05)  # same resolution; OctoMap keys are anchored at 0 too
-    tree.setProbHit(0.97)  # a hit outweighs the misses: closest to our union rule
-    tree.setProbMiss(0.45)
+    tree.setProbHit(0.97)
+    tree.setProbMiss(prob_miss)
+    for p in grid.centres_m(room["sphere"]):
+        tree.updateNode(p, False)
     for depth, T in zip(room["depth"], room["T"]):
         o, dirs, d = frame_rays(depth, T, room["cam"], 1)
-        hit = d > 0  # OctoMap has no "free to max range" for rays without a return
+        hit = d > 0
         tree.insertPointCloud(o + dirs[hit] * d[hit, None], o, maxrange=-1)
-    state, grid = room["state"], room["grid"]
-    known = np.flatnonzero(state != UNKNOWN)
-    theirs = np.zeros(len(known), dtype=np.uint8)
-    for i, p in enumerate(grid.centres_m(known)):
-        node = tree.search(p)
-        try:
-            theirs[i] = 2 if tree.isNodeOccupied(node) else 1
-        except Exception:  # not in the tree: unknown to OctoMap
-            pass
-    both = theirs > 0
-    agreement = float((state[known][both] == theirs[both]).mean())
-    print(f"OctoMap: {both.sum()} voxels known to both, agreement {agreement:.4f}")
-    assert both.sum() > 0.8 * len(known)
-    assert agreement >= 0.95
+        for end in o + dirs[~hit] * 5.5:
+            tree.insertPointCloud((o + 2 * (end - o))[None], o,
+                                  maxrange=float(np.linalg.norm(end - o)))
+            tree.updateNode(end, False)
+    # Every leaf (pruned leaves cover 2^k voxels a side), expanded to 5 cm voxels.
+    leaves = [(leaf.getCoordinate(), leaf.getSize(), tree.isNodeOccupied(leaf))
+              for leaf in tree.begin_leafs()]
+    centre = np.array([x[0] for x in leaves])
+    size = np.array([x[1] for x in leaves])
+    occupied = np.array([x[2] for x in leaves])
+    side = np.round(size / 0.05).astype(np.int64)
+    theirs = np.zeros(grid.n_voxels, np.uint8)
+    outside = outside_occupied = 0
+    for k in np.unique(side):
+        sel = side == k
+        lo = np.floor((centre[sel] - size[sel, None] / 2) / 0.05 + 0.5).astype(np.int64)
+        off = np.stack(np.meshgrid(*[np.arange(k)] * 3, indexing="ij"), -1).reshape(-1, 3)
+        cells = (lo[:, None] + off[None]).reshape(-1, 3) - grid.origin_index
+        occ = np.repeat(occupied[sel], len(off))
+        inside = np.all((cells >= 0) & (cells < np.array(grid.shape)), axis=1)
+        outside += int((~inside).sum())
+        outside_occupied += int(occ[~inside].sum())
+        flat = grid.flat(cells[inside])
+        assert not theirs[flat].any()  # leaves do not overlap
+        theirs[flat] = np.where(occ[inside], OCCUPIED, FREE)
+    return theirs, outside, outside_occupied
 
 
-def test_surface_count_matches_open3d_tsdf(room):
+def test_octomap_agrees_on_every_voxel_either_knows(room):
+    """With a hit that outweighs any number of misses (p_miss 0.4999: 870 misses to
+    undo one hit), OctoMap's log-odds fusion behaves as our union rule, and on our grid
+    it knows exactly the voxels we know, in the same state: 100% agreement."""
+    theirs, outside, outside_occupied = octomap_states(room, prob_miss=0.4999)
+    state = room["state"]
+    either = (state != UNKNOWN) | (theirs != UNKNOWN)
+    print(f"OctoMap: {either.sum()} voxels known to either, "
+          f"{(state[either] != theirs[either]).sum()} differ; {outside} known outside our grid")
+    assert np.count_nonzero(state == OCCUPIED) > 10_000
+    np.testing.assert_array_equal(theirs, state)
+    # Beyond our grid OctoMap only follows rays without a return out of the windows.
+    assert outside_occupied == 0
+
+
+def test_octomap_log_odds_turns_a_few_hits_free(room):
+    """With p_miss 0.45 (a hit undone by 18 misses) the only differences are voxels
+    we hold occupied and OctoMap turned free: the departure the union rule makes on
+    purpose (docs/method.md), and it is rare."""
+    theirs, _, _ = octomap_states(room, prob_miss=0.45)
+    state = room["state"]
+    assert np.array_equal(state != UNKNOWN, theirs != UNKNOWN)
+    differ = state != theirs
+    print(f"OctoMap at p_miss 0.45: {differ.sum()} of {np.count_nonzero(state)} known voxels differ")
+    assert differ.any()
+    assert np.all(state[differ] == OCCUPIED) and np.all(theirs[differ] == FREE)
+    assert differ.sum() <= 1e-4 * np.count_nonzero(state)
+
+
+def test_surface_matches_open3d_tsdf_voxel_for_voxel(room):
+    """Open3D's TSDF surface (zero crossings, voxelised at 5 cm) and our occupied voxels:
+    counts within 10%, IoU >= 0.85, >= 99% of ours within one voxel (26-neighbourhood)
+    of the TSDF surface and >= 98% of the TSDF surface within one voxel of ours."""
     import open3d as o3d
+    from scipy.ndimage import binary_dilation
 
     tsdf_voxel = 0.0125  # finer than ours: its zero-crossing points sample the surface densely
     vbg = o3d.t.geometry.VoxelBlockGrid(
@@ -68,8 +122,21 @@ def test_surface_count_matches_open3d_tsdf(room):
     # extracts nothing at 1.0), so 0.5 keeps every voxel integrated at least once:
     # the counterpart of the union rule, where one observation suffices.
     points = vbg.extract_point_cloud(weight_threshold=0.5).point.positions.numpy()
-    tsdf_surface = len(np.unique(np.floor(points / 0.05).astype(np.int64), axis=0))
-    ours = int(np.count_nonzero(room["state"] == OCCUPIED))
-    ratio = tsdf_surface / ours
-    print(f"TSDF surface voxels {tsdf_surface}, ours {ours}, ratio {ratio:.3f}")
+    grid = room["grid"]
+    cells = np.unique(np.floor(points / 0.05).astype(np.int64), axis=0) - grid.origin_index
+    assert np.all((cells >= 0) & (cells < np.array(grid.shape)))
+    tsdf = np.zeros(grid.shape, bool)
+    tsdf[tuple(cells.T)] = True
+    ours = (room["state"] == OCCUPIED).reshape(grid.shape)
+    near = np.ones((3, 3, 3), bool)
+    ratio = tsdf.sum() / ours.sum()
+    iou = (ours & tsdf).sum() / (ours | tsdf).sum()
+    ours_near = (ours & binary_dilation(tsdf, near)).sum() / ours.sum()
+    tsdf_near = (tsdf & binary_dilation(ours, near)).sum() / tsdf.sum()
+    print(f"TSDF surface voxels {tsdf.sum()}, ours {ours.sum()}, ratio {ratio:.3f}, "
+          f"IoU {iou:.3f}, ours within one voxel {ours_near:.4f}, TSDF within one voxel "
+          f"{tsdf_near:.4f}")
     assert abs(ratio - 1) <= 0.10
+    assert iou >= 0.85
+    assert ours_near >= 0.99
+    assert tsdf_near >= 0.98
