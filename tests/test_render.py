@@ -110,10 +110,4 @@ def test_frames_round_trip_and_errors(tmp_path, small_camera):
     with pytest.raises(FramesError, match="render.h5: schema 'nbv-frames/0'"):
         read_frames(path)
 
-
-def test_failed_write_leaves_no_file(tmp_path, small_camera):
-    graph = make_view_graph([0, 0, 1.5], subdivisions=1, neighbour_radius_m=0.15)
-    bad = np.zeros((graph.n_views, 60, 80), dtype=np.float64)  # wrong dtype
-    with pytest.raises(AssertionError):
-        write_frames(tmp_path / "render.h5", bad, graph, small_camera, {})
-    assert list(tmp_path.iterdir()) == []
+# A failure in the middle of write_frames: tests/test_atomic.py.
