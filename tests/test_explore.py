@@ -231,28 +231,50 @@ def test_oracle_depth2_scores_are_the_labels_gains(fx):
         np.testing.assert_array_equal(oracle.gains(v, sim.state), out["gains"][s])
 
 
-def test_learned_strategies_see_the_datasets_inputs(fx, models_dir):
+def test_learned_strategies_see_the_datasets_inputs(fx, models_dir, tmp_path):
+    """What a learned strategy feeds its network equals what the dataset reader builds
+    from a shard on disk: the samples of two views are written as a samples file and
+    a shard (``nbv.shards.write_shard``), read back with ``ShardDataset``, and each
+    shard sample's state is rebuilt from the provenance the shard stores."""
+    from nbv.samplefile import read_samples, write_samples
+    from nbv.shards import ShardDataset, read_shard, write_shard
+
     room = fx["room"]
     out = process_views(fx["ctx"], [41, 48])
-    stored = view_inputs(fx["depth"], room.camera)  # samples.h5 "depth", "scaled_depth"
-    np.testing.assert_array_equal(room.depth_input, stored["depth"])
-    np.testing.assert_array_equal(room.scaled_depth_input, stored["scaled_depth"])
+    out.update(view_inputs(fx["depth"], room.camera))
+    write_samples(tmp_path / "samples.h5", out, {"room": "room_002", "n_views": 642})
+    back, _ = read_samples(tmp_path / "samples.h5")
+    n = len(back["view"])
+    view = back["view"].astype(np.int64)
+    arrays = {k: back[k] for k in ("label", "gains", "n_tied", "view", "level", "level_index",
+                                   "combination", "history", "utility_map")}
+    arrays.update(room=np.zeros(n, np.int16), utility=np.clip(back["utility"], 0, 1),
+                  depth=back["depth"][view], scaled_depth=back["scaled_depth"][view])
+    shard = write_shard(tmp_path / "shard_00000.h5", arrays, {
+        "split": "test", "shard_index": 0, "n_shards": 1, "rooms": ["room_002"],
+        "levels": list(LEVELS), "n_views": 642, "depth_max_m": 5.5, "seed": SEED,
+        "params_hash": "test", "split_by": "sample"})
+    stored, _ = read_shard(shard, ["view", "history", "utility_map"])
     names = ("CNNDepth", "CNNUtility", "CNN2D", "CNN2DScaled", "CNN4D", "CNN5D")
     strategies, skipped = build_strategies(names, explore_cfg(), models_dir)
     assert not skipped
-    for s in range(0, len(out["view"]), 6):
-        v = int(out["view"][s])
-        hist = [int(x) for x in out["history"][s] if x >= 0]
+    datasets = {name: ShardDataset([shard], name, depth_max_m=5.5) for name in names}
+    checked = 0
+    for s in range(0, n, 6):
+        v = int(stored["view"][s])
+        hist = [int(x) for x in stored["history"][s] if x >= 0]
         sim = history_state(room, v, hist)
         for strat in strategies:
             strat.reset(room, v, SEED)
             x, umap = strat.inputs(v, sim.state)
-            want = build_inputs(strat.name, stored["depth"][v][None],
-                                stored["scaled_depth"][v][None], out["utility"][s][None], 5.5)
-            np.testing.assert_array_equal(x, want)
+            np.testing.assert_array_equal(x, datasets[strat.name].inputs([s]))
             if strat.uses_utility_map:
-                np.testing.assert_array_equal(umap, out["utility_map"][s])
+                np.testing.assert_array_equal(umap, stored["utility_map"][s])
             assert strat.scores(v, sim.state).shape == (4,)
+            checked += 1
+    assert checked >= 6 * 12
+    # the shard's utility inputs vary with the history: a wrong state would show
+    assert len({datasets["CNNUtility"].inputs([s]).tobytes() for s in range(n)}) > 10
 
 
 def test_missing_and_skipped_models_are_skipped(tmp_path, models_dir):
