@@ -67,3 +67,113 @@ def test_scaled_depth_box_of_the_default_camera():
     depth = np.full((480, 640), 2.0, dtype=np.float32)
     s = scaled_depth_input(depth, DEFAULT_CAMERA)
     assert s[15:46, 14:51].min() == pytest.approx(2.0) and s.sum() == pytest.approx(2.0 * 31 * 37)
+
+
+# --------------------------------------------------------------------------- #
+# The ray-traced map on hand-built voxel states with known answers
+# --------------------------------------------------------------------------- #
+from nbv.utility import MAP_H, MAP_W, map_rays_world, utility_map, utility_map_reference  # noqa: E402
+from nbv.volume import FREE, OCCUPIED, UNKNOWN, Grid  # noqa: E402
+
+# Camera forward = world +x, right = world -y, down = world -z.
+LOOK_X = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+
+
+def pose(R, o):
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, o
+    return T
+
+
+def both_maps(state, grid, T, max_range=5.5):
+    fast = utility_map(state, grid, T, max_range)
+    np.testing.assert_array_equal(fast, utility_map_reference(state, grid, T, max_range))
+    return fast
+
+
+def cube_grid(half_cells: int, v: float) -> Grid:
+    return Grid(origin_index=np.full(3, -half_cells, np.int64), shape=(2 * half_cells,) * 3,
+                voxel_size_m=v)
+
+
+def x_index(grid, x_m):
+    """Grid cells (all y, z) of the voxel layer holding x = x_m."""
+    i = int(np.floor(x_m / grid.voxel_size_m)) - grid.origin_index[0]
+    return np.s_[i, :, :]
+
+
+def test_unknown_before_occupied_is_one_occupied_before_unknown_is_zero():
+    grid = cube_grid(30, 0.1)  # 6 m cube, camera at its centre looking along +x
+    T = pose(LOOK_X, [0.05, 0.05, 0.05])
+    state = np.full(grid.shape, FREE, np.uint8)
+    state[x_index(grid, 1.05)] = UNKNOWN
+    state[x_index(grid, 2.05)] = OCCUPIED
+    assert both_maps(state.ravel(), grid, T).all()  # every ray crosses x = 1 m in the grid
+    state[x_index(grid, 1.05)] = OCCUPIED
+    state[x_index(grid, 2.05)] = UNKNOWN
+    assert not both_maps(state.ravel(), grid, T).any()
+    state[x_index(grid, 2.05)] = FREE  # free to max range: 0 too
+    assert not both_maps(state.ravel(), grid, T).any()
+
+
+@pytest.mark.parametrize("radius, expected", [(5.3, 1), (5.6, 0)])
+def test_the_rays_stop_at_5_5_m(radius, expected):
+    """Free within ``radius`` of the camera, unknown beyond: a ray reaches its first
+    unknown voxel within radius + half a voxel diagonal, and never before
+    radius - that; 5.3 m reaches it (1 everywhere), 5.6 m does not (0)."""
+    v = 0.1
+    grid = cube_grid(60, v)  # 12 m cube
+    o = np.array([0.05, 0.05, 0.05])
+    c = (np.stack(np.meshgrid(*[np.arange(-60, 60)] * 3, indexing="ij"), -1) + 0.5) * v
+    state = np.where(np.linalg.norm(c - o, axis=-1) < radius, FREE, UNKNOWN).astype(np.uint8)
+    m = both_maps(state.ravel(), grid, pose(LOOK_X, o))
+    assert np.all(m == expected)
+    # the range is a parameter: 5.6 m is reached with 5.7 m rays
+    if expected == 0:
+        assert both_maps(state.ravel(), grid, pose(LOOK_X, o), max_range=5.7).all()
+
+
+def test_leaving_the_grid_is_zero():
+    """The grid ends 0.5 m to either side (y) of the camera, an unknown layer at
+    x = 1 m: columns whose rays reach x = 1 m inside the grid see it (1), those that
+    leave through the side first do not (0), whatever lies beyond."""
+    v = 0.05
+    grid = Grid(origin_index=np.array([-10, -10, -60]), shape=(60, 20, 120), voxel_size_m=v)
+    o = np.array([0.025, 0.025, 0.025])
+    state = np.full(grid.shape, FREE, np.uint8)
+    state[x_index(grid, 1.025)] = UNKNOWN
+    m = both_maps(state.ravel(), grid, pose(LOOK_X, o))
+    az, _ = map_angles_deg()
+    offset = np.tan(np.radians(az[0])) * 1.0  # world y offset at x = 1 m, per column
+    assert m[:, np.abs(offset) < 0.40].all()
+    assert not m[:, np.abs(offset) > 0.60].any()
+    # a camera outside the grid: every ray leaves it at once
+    assert not both_maps(state.ravel(), grid, pose(LOOK_X, [-1.0, 0.0, 0.0])).any()
+
+
+def test_a_ray_grazing_a_voxel_edge_cannot_slip_between_its_two_voxels():
+    """A map ray passing exactly through the edge x = y = 0 (moving +x, +y) goes from
+    voxel (-1, -1) into (0, 0) through one of (0, -1) and (-1, 0): with both occupied
+    it is blocked (0), with both unknown it sees one (1); an unknown (0, 0) behind two
+    occupied ones stays unseen."""
+    from nbv.views import outward_rotations
+
+    f = np.array([1.0, 1.0, 0.2])
+    R = outward_rotations((f / np.linalg.norm(f))[None])[0]
+    pixel = 55 * MAP_W + 60
+    d = map_rays_world(pose(R, [0, 0, 0]))[pixel]
+    assert d[0] > 0.5 and d[1] > 0.5
+    v = 0.05
+    P = np.array([0.0, 0.0, 0.5 * v])  # on the edge, half way up voxel layer z = 0
+    o = P - 1.0 * d
+    grid = cube_grid(40, v)
+    T = pose(R, o)
+    cell = lambda i, j, k: (i + 40, j + 40, k + 40)  # noqa: E731
+    state = np.full(grid.shape, FREE, np.uint8)
+    state[cell(0, 0, 0)] = UNKNOWN
+    state[cell(0, -1, 0)] = state[cell(-1, 0, 0)] = OCCUPIED
+    assert both_maps(state.ravel(), grid, T).ravel()[pixel] == 0
+    state[cell(0, -1, 0)] = state[cell(-1, 0, 0)] = UNKNOWN
+    state[cell(0, 0, 0)] = FREE
+    assert both_maps(state.ravel(), grid, T).ravel()[pixel] == 1
+    assert MAP_H * MAP_W == 13200
