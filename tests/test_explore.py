@@ -380,3 +380,82 @@ def test_stage_end_to_end(tmp_path, params, small_camera):
     assert m["skipped"] == ["CNN2D"] and m["runs_per_strategy"] == 2
     assert len((out / "coverage.csv").read_text().splitlines()) == 1 + 3 * 2 * 13
     assert "checkpoint not found" in (out / "findings.md").read_text()
+
+
+# --------------------------------------------------------------------------- #
+# Oracles and CombGain's entropy against plain recomputation
+# --------------------------------------------------------------------------- #
+def scratch_state(fx, frames):
+    """The state of ``frames`` integrated one by one from scratch (numba traversal)."""
+    from nbv.volume import empty_state, integrate
+
+    room = fx["room"]
+    state = empty_state(room.grid, room.obs.sphere_free)
+    for f in frames:
+        integrate(state, room.grid, fx["depth"][f], fx["graph"].T_world_cam[f], room.camera,
+                  5.5, 1)
+    return state
+
+
+@pytest.mark.parametrize("k", [1, 3])
+def test_oracle_depth_k_equals_integrating_from_scratch(fx, k):
+    """OracleDepth (k = 1) and OracleDepth3: the gain of direction m is the growth of
+    the occupied voxels when the views k moves ahead (each move made again from the
+    view reached) are integrated from scratch into the history's state."""
+    from nbv.volume import OCCUPIED
+
+    room, g = fx["room"], fx["graph"]
+    oracle = OracleDepth(k)
+    oracle.reset(room, 0, SEED)
+    cases = [(32, []), (140, [int(x) for x in g.neighbours_of(140)[:3]]), (18, [17])]
+    nonzero = 0
+    for v, hist in cases:
+        state = scratch_state(fx, [v, *hist])
+        np.testing.assert_array_equal(state, history_state(room, v, hist).state)
+        base = np.count_nonzero(state == OCCUPIED)
+        want = np.full(4, -1)
+        for m in range(4):
+            ahead, cur = [], v
+            for _ in range(k):
+                cur = int(g.move[cur, m])
+                if cur < 0:
+                    break
+                ahead.append(cur)
+            if ahead:
+                after = scratch_state(fx, [v, *hist, *ahead])
+                want[m] = np.count_nonzero(after == OCCUPIED) - base
+        got = oracle.gains(v, state)
+        np.testing.assert_array_equal(got, want)
+        nonzero += int((got > 0).sum())
+    assert nonzero >= 6
+
+
+def test_combgain_entropy_equals_a_numpy_loop(fx, models_dir):
+    """CombGain's gain at the view j = move[v, m]: the mean over its utility-map rays
+    (every 6th row and column here) of the unknown voxels each ray walks through,
+    within 5.5 m, before its first occupied voxel, counted with the numpy traversal."""
+    from nbv.utility import map_rays_cam
+    from nbv.volume import OCCUPIED, UNKNOWN, traverse_reference
+
+    room, g = fx["room"], fx["graph"]
+    (cg,), skipped = build_strategies(("CombGain",), explore_cfg(combgain_ray_stride=6),
+                                    models_dir)
+    assert not skipped
+    cg.reset(room, 0, SEED)
+    rays_cam = map_rays_cam()[::6, ::6].reshape(-1, 3)
+    assert len(rays_cam) == 19 * 20
+    for v, state in ((32, room.obs.state([32])), (140, room.obs.state([140, 141, 139]))):
+        want = np.full(4, -1.0)
+        for m in range(4):
+            j = int(g.move[v, m])
+            T = g.T_world_cam[j]
+            bits = 0
+            for d in rays_cam @ T[:3, :3].T:
+                for x in traverse_reference(T[:3, 3], d, 5.5, room.grid):
+                    if state[x] == OCCUPIED:
+                        break
+                    bits += int(state[x] == UNKNOWN)
+            want[m] = bits / len(rays_cam)
+        got = cg.gains(v, state)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+        assert (got > 0).any()
