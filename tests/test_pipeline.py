@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -87,26 +88,46 @@ def test_repro_writes_every_room(project):
     assert _changed_stages(project) == []
 
 
-def test_render_param_reruns_only_render(project):
+def test_render_param_reruns_render_and_what_reads_it(project):
+    """A render parameter: both renders, both rooms' samples (they read the renders),
+    and the two stages that read whole data folders (``dataset``, ``explore``); never
+    the scenes. The dataset comes out the same, so no model is retrained."""
     p = yaml.safe_load((project / "params.yaml").read_text())
     p["render"]["compression"] = "lzf"
     (project / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
     assert _changed_stages(project) == ["render@morse", "render@room_000"]
     out = _run(["dvc", "repro"], project)
+    assert _ran_stages(out) == ["dataset", "explore", "render@morse", "render@room_000",
+                                "samples@morse", "samples@room_000"]
+    assert "Stage 'train@CNN2D' didn't change, skipping" in out
     assert "Stage 'scenes_mesh@morse' didn't change, skipping" in out
     assert "Running stage 'render@room_000'" in out
     assert "Running stage 'scenes_procedural@room_000'" not in out
     assert _changed_stages(project) == []
 
 
-def test_adding_a_room_runs_only_that_room(project):
+def _ran_stages(out: str) -> list[str]:
+    """The stages ``dvc repro`` ran, from its "Running stage '<name>'" lines."""
+    return sorted(re.findall(r"^Running stage '([^']+)'", out, flags=re.M))
+
+
+def test_adding_a_room_runs_its_stages_and_the_whole_dataset_readers(project):
+    """A room that is in ``rooms`` but not in ``dataset.train_rooms``: its own three
+    stages run, and so do the two stages that read whole folders (``dataset`` reads
+    data/samples, ``explore`` data/scenes, data/renders and data/samples), because
+    those folders changed. The dataset they write is the same (the new room is not a
+    training room), so no model is retrained and nothing is evaluated again."""
     p = yaml.safe_load((project / "params.yaml").read_text())
     p["scenes"]["procedural_rooms"]["room_009"] = {"seed": 9, "shape": "L"}
     p["rooms"].append("room_009")
     (project / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
     assert _changed_stages(project) == ["render@room_009", "samples@room_009",
                                         "scenes_procedural@room_009"]
-    _run(["dvc", "repro"], project)
+    out = _run(["dvc", "repro"], project)
+    assert _ran_stages(out) == ["dataset", "explore", "render@room_009", "samples@room_009",
+                                "scenes_procedural@room_009"]
+    assert "Stage 'train@CNN2D' didn't change, skipping" in out
+    assert "Stage 'evaluate' didn't change, skipping" in out
     assert _changed_stages(project) == []
 
 
