@@ -117,3 +117,127 @@ def test_workers_and_dask_give_identical_arrays(room):
         far = room_samples(small, scheduler=cluster.scheduler_address, chunk=7)
     for k in one:
         np.testing.assert_array_equal(one[k], far[k])
+
+
+# --------------------------------------------------------------------------- #
+# The samples stage on a small sphere: default pixel stride, tie_break, all_zero
+# --------------------------------------------------------------------------- #
+@pytest.fixture(scope="module")
+def staged(params, small_camera, tmp_path_factory):
+    """room_002 on a 42-view sphere at 80 x 60 pixels, written as the scene and render
+    folders the samples stage reads, and the params it runs with. Most views see
+    nothing (their depth is set to 0, as through a window), so that many samples have
+    tied and all-zero gains."""
+    import dataclasses
+
+    from nbv.frames import FRAMES_FILE, write_frames
+    from nbv.scenes import write_scene
+
+    root = tmp_path_factory.mktemp("staged")
+    scene = build_scene("room_002", params)
+    g = make_view_graph(scene.centre_m, subdivisions=1, neighbour_radius_m=0.15)
+    depth = render_views(scene.mesh, g.T_world_cam, small_camera, 0.1, 5.5)
+    depth[np.random.default_rng(0).random(g.n_views) < 0.6] = 0
+    write_scene(scene, root / "scene")
+    write_frames(root / "render" / FRAMES_FILE, depth, g, small_camera,
+                 {"room": "room_002", "centre_m": scene.centre_m, "backend": "open3d"})
+    assert params.samples.pixel_stride == 2  # the default this section tests
+    return dict(root=root, graph=g, depth=depth, scene=scene,
+                params=lambda **kw: dataclasses.replace(
+                    params, samples=dataclasses.replace(params.samples, **kw)))
+
+
+def run_samples_stage(staged, monkeypatch, name: str, **samples_changes):
+    import stages.samples as stage
+    from nbv.samplefile import SAMPLES_FILE, read_samples
+
+    monkeypatch.setattr(stage, "params_or_exit", lambda path: staged["params"](**samples_changes))
+    out = staged["root"] / name
+    stage.main(["--room", "room_002", "--scene", str(staged["root"] / "scene"),
+                "--render", str(staged["root"] / "render"), "--out", str(out)])
+    arrays, _ = read_samples(out / SAMPLES_FILE)
+    return arrays
+
+
+@pytest.fixture(scope="module")
+def flagged(staged):
+    mp = pytest.MonkeyPatch()
+    try:
+        yield run_samples_stage(staged, mp, "flag")
+    finally:
+        mp.undo()
+
+
+def test_fast_path_at_the_default_pixel_stride(staged, flagged, small_camera):
+    g, scene = staged["graph"], staged["scene"]
+    grid = make_grid(scene.mesh.bounds, scene.centre_m, 0.2, 5.5, small_camera, 0.05)
+    sphere = sphere_free_voxels(grid, scene.centre_m, 0.2)
+    a = flagged
+    assert len(a["view"]) == sum(len(view_combinations(len(g.neighbours_of(v)), LEVELS, 10,
+                                                       2020, "room_002", v))
+                                 for v in range(g.n_views))
+    for s in range(0, len(a["view"]), 7):
+        v = int(a["view"][s])
+        hist = [int(x) for x in a["history"][s] if x >= 0]
+        umap, gains = reference_sample(staged["depth"], g.T_world_cam, small_camera, grid,
+                                       sphere, g.move, g.move2, v, hist, 5.5, 2)
+        np.testing.assert_array_equal(a["utility_map"][s], umap)
+        np.testing.assert_array_equal(a["gains"][s], gains)
+    # stride 2 is not stride 1: the test can tell them apart
+    s = int(np.flatnonzero(a["gains"].max(axis=1) > 100)[0])
+    hist = [int(x) for x in a["history"][s] if x >= 0]
+    _, g1 = reference_sample(staged["depth"], g.T_world_cam, small_camera, grid, sphere,
+                             g.move, g.move2, int(a["view"][s]), hist, 5.5, 1)
+    assert not np.array_equal(g1, a["gains"][s])
+
+
+def test_tie_break_random_through_the_stage(staged, flagged, monkeypatch):
+    from nbv.samples import room_seed
+
+    rnd = run_samples_stage(staged, monkeypatch, "random", tie_break="random")
+    a = flagged
+    for k in ("view", "level_index", "combination", "gains", "n_tied", "all_zero",
+              "utility_map"):
+        np.testing.assert_array_equal(rnd[k], a[k])
+    tied = np.flatnonzero(a["n_tied"] > 1)
+    assert len(tied) >= 20, len(tied)
+    np.testing.assert_array_equal(rnd["label"][a["n_tied"] == 1], a["label"][a["n_tied"] == 1])
+    for s in tied:
+        g = a["gains"][s]
+        best = np.flatnonzero((g == g[g >= 0].max()) & (g >= 0))
+        assert a["label"][s] == best[0]  # "first"
+        rng = np.random.default_rng(room_seed(2020, "room_002") + [
+            int(a["view"][s]), int(a["level_index"][s]), int(a["combination"][s]), 1])
+        assert rnd["label"][s] == rng.choice(best)
+    assert (rnd["label"][tied] != a["label"][tied]).any()
+
+
+def test_all_zero_drop_through_the_stage(staged, flagged, monkeypatch):
+    dropped = run_samples_stage(staged, monkeypatch, "drop", all_zero="drop")
+    a = flagged
+    keep = ~a["all_zero"]
+    assert a["all_zero"].sum() >= 5 and not dropped["all_zero"].any()
+    for k in ("view", "level", "history", "gains", "label", "n_tied", "utility_map", "utility"):
+        np.testing.assert_array_equal(dropped[k], a[k][keep])
+    np.testing.assert_array_equal(dropped["depth"], a["depth"])  # per view: all kept
+    import json
+
+    summary = json.loads((staged["root"] / "drop" / "summary.json").read_text())
+    assert summary["samples"] == int(keep.sum()) and summary["all_zero"] == 0
+
+
+def test_dask_path_of_frame_observation(room, small_camera):
+    """observe_room on a Dask cluster (each task carries its own frames' depth) gives
+    the in-process observations, list for list."""
+    distributed = pytest.importorskip("distributed")
+    g, grid, sphere = room["graph"], room["grid"], room["sphere"]
+    frames = slice(0, 60)
+    here = observe_room(grid, room["depth"][frames], g.T_world_cam[frames], small_camera, 5.5,
+                        2, sphere)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        far = observe_room(grid, room["depth"][frames], g.T_world_cam[frames], small_camera,
+                           5.5, 2, sphere, scheduler=cluster.scheduler_address, chunk=7)
+    for k in ("free", "free_ptr", "occ", "occ_ptr", "sphere_free"):
+        np.testing.assert_array_equal(getattr(far, k), getattr(here, k))
+    assert here.n_frames == 60 and len(here.occ) > 1000
