@@ -150,16 +150,6 @@ def test_write_dome_fails_mid_write(tmp_path, small_camera, monkeypatch):
     assert not part_files(tmp_path)
 
 
-def _checkpoint(epoch: int):
-    from nbv.nets import make_model
-    from nbv.train import TrainConfig  # noqa: F401 (the config the stage passes)
-
-    from .test_train import config
-
-    net = make_model("CNNDepth")
-    return net, config(), epoch
-
-
 def fail_torch_save_after(monkeypatch, n_ok: int):
     """Make torch.save's zip record writer raise on record n_ok + 1 (the tensors'
     storages come first), after checking that bytes are in the temporary file."""
@@ -194,7 +184,11 @@ def fail_torch_save_after(monkeypatch, n_ok: int):
 def test_checkpoint_fails_mid_write(tmp_path, monkeypatch):
     from nbv.train import CHECKPOINT_FILE, _save_checkpoint, load_checkpoint
 
-    net, cfg, _ = _checkpoint(1)
+    from nbv.nets import make_model
+
+    from .test_train import config
+
+    net, cfg = make_model("CNNDepth"), config()
     path = tmp_path / "CNNDepth" / CHECKPOINT_FILE
     path.parent.mkdir()
     row = {"val_acc": 0.5}

@@ -18,7 +18,7 @@ from nbv.config import ConfigError, Explore, from_dict
 from nbv.explore import (Simulator, choose_move, make_room, run_episode, run_room, summarise,
                          trajectories)
 from nbv.explore_report import findings, write_report
-from nbv.inputs import MODEL_INPUTS, build_inputs
+from nbv.inputs import MODEL_INPUTS
 from nbv.oracle import lookahead_frames
 from nbv.render import render_views
 from nbv.samples import RoomContext, observe_room, process_views, view_inputs
