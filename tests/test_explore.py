@@ -19,7 +19,6 @@ from nbv.config import ConfigError, Explore, from_dict
 from nbv.explore import Simulator, choose_move, run_episode, run_room, summarise, trajectories
 from nbv.explore_report import findings, write_report
 from nbv.explore_room import make_room
-from nbv.inputs import build_inputs, sources
 from nbv.names import HANDCRAFTED_STRATEGIES, MODEL_INPUTS
 from nbv.oracle import lookahead_frames
 from nbv.render import render_views
@@ -249,30 +248,51 @@ def test_oracle_depth2_scores_are_the_labels_gains(fx):
         np.testing.assert_array_equal(oracle.gains(v, sim.state), out["gains"][s])
 
 
-def test_learned_strategies_see_the_datasets_inputs(fx, models_dir):
+def test_learned_strategies_see_the_datasets_inputs(fx, models_dir, tmp_path):
+    """What a learned strategy feeds its network equals what the dataset reader builds
+    from a shard on disk: the samples of two views are written as a samples file and
+    a shard (``nbv.shards.write_shard``), read back with ``ShardDataset``, and each
+    shard sample's state is rebuilt from the provenance the shard stores."""
+    from nbv.inputs import ShardDataset
+    from nbv.samplefile import read_samples, write_samples
+    from nbv.shards import read_shard, write_shard
+
     room = fx["room"]
     out = process_views(fx["ctx"], [41, 48])
-    stored = view_inputs(fx["depth"], room.camera)  # samples.h5 "depth", "scaled_depth"
-    np.testing.assert_array_equal(room.depth_input, stored["depth"])
-    np.testing.assert_array_equal(room.scaled_depth_input, stored["scaled_depth"])
+    out.update(view_inputs(fx["depth"], room.camera))
+    write_samples(tmp_path / "samples.h5", out, {"room": "room_002", "n_views": 642})
+    back, _ = read_samples(tmp_path / "samples.h5")
+    n = len(back["view"])
+    view = back["view"].astype(np.int64)
+    arrays = {k: back[k] for k in ("label", "gains", "n_tied", "view", "level", "level_index",
+                                   "combination", "history", "utility_map")}
+    arrays.update(room=np.zeros(n, np.int16), utility=np.clip(back["utility"], 0, 1),
+                  depth=back["depth"][view], scaled_depth=back["scaled_depth"][view])
+    shard = write_shard(tmp_path / "shard_00000.h5", arrays, {
+        "split": "test", "shard_index": 0, "n_shards": 1, "rooms": ["room_002"],
+        "levels": list(LEVELS), "n_views": 642, "depth_max_m": 5.5, "seed": SEED,
+        "params_hash": "test", "split_by": "sample"})
+    stored, _ = read_shard(shard, ["view", "history", "utility_map"])
     names = ("CNNDepth", "CNNUtility", "CNN2D", "CNN2DScaled", "CNN4D", "CNN5D")
     strategies, skipped = build_strategies(names, explore_cfg(), models_dir)
     assert not skipped
-    for s in range(0, len(out["view"]), 6):
-        v = int(out["view"][s])
-        hist = [int(x) for x in out["history"][s] if x >= 0]
+    datasets = {name: ShardDataset([shard], name, depth_max_m=5.5) for name in names}
+    checked = 0
+    for s in range(0, n, 6):
+        v = int(stored["view"][s])
+        hist = [int(x) for x in stored["history"][s] if x >= 0]
         sim = history_state(room, v, hist)
         for strat in strategies:
             strat.reset(room, v, SEED)
             x, umap = strat.inputs(v, sim.state)
-            arrays = {"depth": stored["depth"][v][None],
-                      "scaled_depth": stored["scaled_depth"][v][None],
-                      "utility": out["utility"][s][None]}
-            want = build_inputs(strat.name, {k: arrays[k] for k in sources(strat.name)}, 5.5)
-            np.testing.assert_array_equal(x, want)
+            np.testing.assert_array_equal(x, datasets[strat.name].inputs([s]))
             if strat.uses_utility_map:
-                np.testing.assert_array_equal(umap, out["utility_map"][s])
+                np.testing.assert_array_equal(umap, stored["utility_map"][s])
             assert strat.scores(v, sim.state).shape == (4,)
+            checked += 1
+    assert checked >= 6 * 12
+    # the shard's utility inputs vary with the history: a wrong state would show
+    assert len({datasets["CNNUtility"].inputs([s]).tobytes() for s in range(n)}) > 10
 
 
 def test_missing_and_skipped_models_are_skipped(tmp_path, models_dir):
@@ -378,3 +398,82 @@ def test_stage_end_to_end(tmp_path, params, small_camera):
     assert m["skipped"] == ["CNN2D"] and m["runs_per_strategy"] == 2
     assert len((out / "coverage.csv").read_text().splitlines()) == 1 + 3 * 2 * 13
     assert "checkpoint not found" in (out / "findings.md").read_text()
+
+
+# --------------------------------------------------------------------------- #
+# Oracles and CombGain's entropy against plain recomputation
+# --------------------------------------------------------------------------- #
+def scratch_state(fx, frames):
+    """The state of ``frames`` integrated one by one from scratch (numba traversal)."""
+    from nbv.volume import empty_state, integrate
+
+    room = fx["room"]
+    state = empty_state(room.grid, room.obs.sphere_free)
+    for f in frames:
+        integrate(state, room.grid, fx["depth"][f], fx["graph"].T_world_cam[f], room.camera,
+                  5.5, 1)
+    return state
+
+
+@pytest.mark.parametrize("k", [1, 3])
+def test_oracle_depth_k_equals_integrating_from_scratch(fx, k):
+    """OracleDepth (k = 1) and OracleDepth3: the gain of direction m is the growth of
+    the occupied voxels when the views k moves ahead (each move made again from the
+    view reached) are integrated from scratch into the history's state."""
+    from nbv.volume import OCCUPIED
+
+    room, g = fx["room"], fx["graph"]
+    oracle = OracleDepth(k)
+    oracle.reset(room, 0, SEED)
+    cases = [(32, []), (140, [int(x) for x in g.neighbours_of(140)[:3]]), (18, [17])]
+    nonzero = 0
+    for v, hist in cases:
+        state = scratch_state(fx, [v, *hist])
+        np.testing.assert_array_equal(state, history_state(room, v, hist).state)
+        base = np.count_nonzero(state == OCCUPIED)
+        want = np.full(4, -1)
+        for m in range(4):
+            ahead, cur = [], v
+            for _ in range(k):
+                cur = int(g.move[cur, m])
+                if cur < 0:
+                    break
+                ahead.append(cur)
+            if ahead:
+                after = scratch_state(fx, [v, *hist, *ahead])
+                want[m] = np.count_nonzero(after == OCCUPIED) - base
+        got = oracle.gains(v, state)
+        np.testing.assert_array_equal(got, want)
+        nonzero += int((got > 0).sum())
+    assert nonzero >= 6
+
+
+def test_combgain_entropy_equals_a_numpy_loop(fx, models_dir):
+    """CombGain's gain at the view j = move[v, m]: the mean over its utility-map rays
+    (every 6th row and column here) of the unknown voxels each ray walks through,
+    within 5.5 m, before its first occupied voxel, counted with the numpy traversal."""
+    from nbv.utility import map_rays_cam
+    from nbv.volume import OCCUPIED, UNKNOWN, traverse_reference
+
+    room, g = fx["room"], fx["graph"]
+    (cg,), skipped = build_strategies(("CombGain",), explore_cfg(combgain_ray_stride=6),
+                                    models_dir)
+    assert not skipped
+    cg.reset(room, 0, SEED)
+    rays_cam = map_rays_cam()[::6, ::6].reshape(-1, 3)
+    assert len(rays_cam) == 19 * 20
+    for v, state in ((32, room.obs.state([32])), (140, room.obs.state([140, 141, 139]))):
+        want = np.full(4, -1.0)
+        for m in range(4):
+            j = int(g.move[v, m])
+            T = g.T_world_cam[j]
+            bits = 0
+            for d in rays_cam @ T[:3, :3].T:
+                for x in traverse_reference(T[:3, 3], d, 5.5, room.grid):
+                    if state[x] == OCCUPIED:
+                        break
+                    bits += int(state[x] == UNKNOWN)
+            want[m] = bits / len(rays_cam)
+        got = cg.gains(v, state)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+        assert (got > 0).any()
