@@ -151,7 +151,8 @@ def run_samples_stage(staged, monkeypatch, name: str, **samples_changes):
     import stages.samples as stage
     from nbv.samplefile import SAMPLES_FILE, read_samples
 
-    monkeypatch.setattr(stage, "params_or_exit", lambda path: staged["params"](**samples_changes))
+    monkeypatch.setattr("stages._common.load_params",
+                        lambda path: staged["params"](**samples_changes))
     out = staged["root"] / name
     stage.main(["--room", "room_002", "--scene", str(staged["root"] / "scene"),
                 "--render", str(staged["root"] / "render"), "--out", str(out)])
