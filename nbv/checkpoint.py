@@ -8,6 +8,10 @@ read with ``weights_only=True``): ``schema`` (``CHECKPOINT_SCHEMA``), ``model``,
 ``code_version`` and ``state_dict`` (CPU tensors; for an MLP model the head's only:
 its frozen ResNet-101 comes from the weights named in ``net_config``).
 
+``torch.save`` writes a zip archive whose members carry CRC-32 checksums that
+``torch.load`` does not verify; ``load_checkpoint`` checks every member's CRC first,
+so a truncated or corrupted file is a CheckpointError naming it, never weights.
+
 A model that training skipped (an MLP model without ImageNet weights) has a
 ``skipped.json`` instead; ``load_trained`` is the one check of a model folder that
 evaluation and exploration share.
@@ -20,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import zipfile
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
@@ -175,7 +180,14 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
     if not path.is_file():
         raise CheckpointError(f"{path}: checkpoint not found")
     try:
+        with zipfile.ZipFile(path) as zf:
+            bad = zf.testzip()  # reads every member, checking its CRC-32
+        if bad is not None:
+            raise CheckpointError(f"{path}: corrupt checkpoint (member {bad!r} fails its "
+                                  f"CRC-32 check)")
         raw = torch.load(path, map_location="cpu", weights_only=True)
+    except CheckpointError:
+        raise
     except Exception as exc:  # noqa: BLE001 - corrupt or foreign files all land here
         raise CheckpointError(f"{path}: not a readable checkpoint "
                               f"({type(exc).__name__}: {exc})") from None

@@ -257,8 +257,8 @@ def _read_block(path: Path, key: str, lo: int, hi: int) -> np.ndarray:
     try:
         with h5py.File(path, "r") as f:
             return f[key][lo:hi]
-    except (OSError, KeyError, ValueError) as exc:
-        raise SamplesError(f"{path}: unreadable or truncated samples file "
+    except (OSError, KeyError, ValueError, RuntimeError, TypeError) as exc:
+        raise SamplesError(f"{path}: unreadable or truncated samples file, or a checksum failed "
                            f"({type(exc).__name__}: {exc})") from None
 
 

@@ -5,9 +5,10 @@ Format (HDF5, schema ``FRAMES_SCHEMA``):
 =================  ===============  =======  ==============================================
 key                shape            dtype    meaning
 =================  ===============  =======  ==============================================
-``depth_m``        (V, H, W)        float32  z-depth in metres, 0 = no return; one chunk
-                                             per view, shuffle + the ``render.compression``
-                                             filter (lossless)
+``depth_m``        (V, H, W)        float32  z-depth in metres, 0 = no return, rounded to
+                                             a multiple of ``DEPTH_STEP_M`` (0.1 mm); one
+                                             chunk per view, shuffle + the
+                                             ``render.compression`` filter (lossless)
 ``T_world_cam``    (V, 4, 4)        float64  camera-to-world poses, metres (OpenCV camera)
 ``K``              (3, 3)           float64  pinhole intrinsics, pixels
 ``neighbours``     (V, Kmax)        int64    neighbour view ids, ascending, -1 padded
@@ -18,7 +19,20 @@ key                shape            dtype    meaning
 
 Attributes: ``schema``, ``room``, ``backend``, ``width``, ``height``,
 ``depth_min_m``, ``depth_max_m``, ``centre_m`` (capture centre, world metres),
-``sphere_radius_m``, ``neighbour_radius_m``, ``params_hash``, ``code_version``.
+``sphere_radius_m``, ``neighbour_radius_m``, ``params_hash``, ``code_version``,
+``depth_step_m``.
+
+Depth is rounded to the nearest multiple of ``DEPTH_STEP_M`` before it is written
+(``quantise_depth``; error at most half a step, 0.05 mm, plus float32 rounding, under
+0.5 um within 5.5 m): renderer differences in the last bits of a float then vanish
+unless a value lies within them of a rounding boundary, and the file's bytes are a
+function of the rounded depth only.
+
+Damage is detected, never read as data: every dataset is Fletcher-32 checksummed
+(one checksum per chunk, over the stored bytes) and the file is written with the
+HDF5 1.10 format, whose metadata (object headers, attributes, indices) carries
+checksums too; a truncated file fails at open. ``read_frames`` raises FramesError
+naming the file for all of these.
 """
 
 from __future__ import annotations
@@ -31,11 +45,12 @@ import numpy as np
 
 from . import __version__
 from .camera import Camera
-from .io import atomic_path
+from .io import H5_LIBVER, atomic_path
 from .views import ViewGraph
 
-FRAMES_SCHEMA = "nbv-frames/1"
+FRAMES_SCHEMA = "nbv-frames/2"
 FRAMES_FILE = "render.h5"
+DEPTH_STEP_M = 1e-4  # depth is stored in 0.1 mm steps (see the module docstring)
 
 
 class FramesError(ValueError):
@@ -52,6 +67,15 @@ class Frames:
     attrs: dict
 
 
+def quantise_depth(depth_m: np.ndarray, step_m: float = DEPTH_STEP_M) -> np.ndarray:
+    """float32 depth rounded to the nearest multiple of ``step_m`` (halves to even).
+
+    Computed in float64 (exact integer steps), then rounded once to float32, so the
+    result depends only on the step count: the same on every machine."""
+    k = np.round(np.asarray(depth_m, dtype=np.float64) / step_m)
+    return (k * step_m).astype(np.float32)
+
+
 def write_frames(path: str | Path, depth_m: np.ndarray, graph: ViewGraph, camera: Camera,
                  attrs: dict, compression: str = "gzip") -> None:
     """Write a render file atomically (see module docstring for the layout)."""
@@ -60,16 +84,17 @@ def write_frames(path: str | Path, depth_m: np.ndarray, graph: ViewGraph, camera
     filt = {"none": {}, "lzf": {"compression": "lzf"},
             "gzip": {"compression": "gzip", "compression_opts": 1}}[compression]
     with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as f:
-            f.create_dataset("depth_m", data=depth_m, chunks=(1,) + depth_m.shape[1:],
-                             shuffle=compression != "none", **filt)
-            f["T_world_cam"] = graph.T_world_cam
-            f["K"] = camera.K
-            f["neighbours"] = graph.neighbours
-            f["move"] = graph.move
-            f["move2"] = graph.move2
+        with h5py.File(tmp, "w", libver=H5_LIBVER) as f:
+            f.create_dataset("depth_m", data=quantise_depth(depth_m),
+                             chunks=(1,) + depth_m.shape[1:], shuffle=compression != "none",
+                             fletcher32=True, **filt)
+            for key, a in [("T_world_cam", graph.T_world_cam), ("K", camera.K),
+                           ("neighbours", graph.neighbours), ("move", graph.move),
+                           ("move2", graph.move2)]:
+                f.create_dataset(key, data=a, chunks=a.shape, fletcher32=True)
             f.attrs.update({"schema": FRAMES_SCHEMA, "width": camera.width,
-                            "height": camera.height, "code_version": __version__, **attrs})
+                            "height": camera.height, "code_version": __version__,
+                            "depth_step_m": DEPTH_STEP_M, **attrs})
 
 
 def read_frames(path: str | Path, load_depth: bool = True) -> Frames:
@@ -93,8 +118,8 @@ def read_frames(path: str | Path, load_depth: bool = True) -> Frames:
                                                                   np.float32)
     except FramesError:
         raise
-    except (OSError, KeyError, ValueError) as exc:
-        raise FramesError(f"{path}: unreadable or truncated render file "
+    except (OSError, KeyError, ValueError, RuntimeError, TypeError) as exc:
+        raise FramesError(f"{path}: unreadable or truncated render file, or a checksum failed "
                           f"({type(exc).__name__}: {exc})") from None
     if load_depth and depth.shape[0] != graph.n_views:
         raise FramesError(f"{path}: {depth.shape[0]} depth frames for {graph.n_views} views")

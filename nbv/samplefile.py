@@ -24,6 +24,10 @@ key               shape            dtype    meaning
 
 Attributes: ``schema``, ``room``, ``n_views``, ``seed``, ``params_hash``,
 ``code_version``, ``depth_max_m``.
+
+Every dataset is Fletcher-32 checksummed and the file uses the HDF5 1.10 format
+(checksummed metadata), so a flipped byte or a truncated file is a SamplesError
+naming the file, never data.
 """
 
 from __future__ import annotations
@@ -34,7 +38,7 @@ import h5py
 import numpy as np
 
 from . import __version__
-from .io import atomic_path
+from .io import H5_LIBVER, atomic_path
 from .utility import INPUT_SIZE, MAP_H, MAP_W
 
 SAMPLES_SCHEMA = "nbv-samples/1"
@@ -66,16 +70,17 @@ def write_samples(path: str | Path, arrays: dict[str, np.ndarray], attrs: dict) 
     """Write a samples file atomically; ``arrays`` holds every key of the schema."""
     n = len(arrays["view"])
     with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as f:
+        with h5py.File(tmp, "w", libver=H5_LIBVER) as f:
             for key, (dtype, shape) in {**SAMPLE_KEYS, **VIEW_KEYS}.items():
                 a = np.asarray(arrays[key])
                 assert a.dtype == dtype and a.shape[1:] == shape, (key, a.dtype, a.shape)
                 if key in SAMPLE_KEYS:
                     assert len(a) == n, (key, a.shape, n)
                 big = a.ndim >= 3
+                chunks = ((min(len(a), 256),) + a.shape[1:] if big else a.shape) if len(a) else None
                 f.create_dataset(key, data=a, compression="gzip" if big else None,
                                  compression_opts=1 if big else None, shuffle=big,
-                                 chunks=(min(len(a), 256),) + a.shape[1:] if big and len(a) else None)
+                                 chunks=chunks, fletcher32=bool(len(a)))
             f.attrs.update({"schema": SAMPLES_SCHEMA, "code_version": __version__, **attrs})
 
 
@@ -94,7 +99,7 @@ def read_samples(path: str | Path, keys=None) -> tuple[dict[str, np.ndarray], di
             attrs = dict(f.attrs)
     except SamplesError:
         raise
-    except (OSError, KeyError, ValueError) as exc:
-        raise SamplesError(f"{path}: unreadable or truncated samples file "
+    except (OSError, KeyError, ValueError, RuntimeError, TypeError) as exc:
+        raise SamplesError(f"{path}: unreadable or truncated samples file, or a checksum failed "
                            f"({type(exc).__name__}: {exc})") from None
     return arrays, attrs

@@ -27,7 +27,7 @@ import h5py
 import numpy as np
 
 from . import __version__
-from .io import atomic_path
+from .io import H5_LIBVER, atomic_path
 from .samplefile import MAX_HISTORY
 from .utility import INPUT_SIZE, MAP_H, MAP_W
 
@@ -144,7 +144,7 @@ def write_shard(path: str | Path, arrays: dict[str, np.ndarray], attrs: dict,
     full = {**attrs, "schema": SHARD_SCHEMA, "n_samples": n, "code_version": __version__}
     assert set(full) == set(ATTRS), sorted(set(full) ^ set(ATTRS))
     with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as f:
+        with h5py.File(tmp, "w", libver=H5_LIBVER) as f:
             for key, fld in SCHEMA.items():
                 f.create_dataset(key, data=np.ascontiguousarray(arrays[key]),
                                  chunks=(max(1, min(n, chunk_rows)), *fld.shape), **filt)

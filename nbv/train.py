@@ -9,9 +9,13 @@ file              content
 ``model.pt``      the best epoch by validation accuracy (ties: the earlier
                   epoch), a self-describing checkpoint (``nbv.checkpoint``)
 ``history.csv``   one row per epoch: ``HISTORY_COLUMNS`` (``dvc plots``)
-``metrics.json``  best epoch, its losses and accuracies, sizes, seed, speed
+``metrics.json``  best epoch, its losses and accuracies, sizes, seed
                   (``dvc metrics``)
 ================  ============================================================
+
+No file holds a time: on the CPU the files are a function of the data, the
+parameters and the seed (the same bytes in every run). ``train_model`` returns the
+timings (``TIMING_KEYS``) with the metrics, for the caller to print.
 
 The checkpoint format is ``nbv.checkpoint``'s.
 
@@ -44,7 +48,8 @@ from .nets import make_model
 
 HISTORY_FILE = "history.csv"
 METRICS_FILE = "metrics.json"
-HISTORY_COLUMNS = ("epoch", "train_loss", "train_acc", "val_loss", "val_acc", "seconds")
+HISTORY_COLUMNS = ("epoch", "train_loss", "train_acc", "val_loss", "val_acc")
+TIMING_KEYS = ("seconds", "train_samples_per_s")  # returned by train_model, never written
 
 
 # --------------------------------------------------------------------------- #
@@ -110,7 +115,7 @@ def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainCon
         cfg: the ``train`` section (epochs, batch size, SGD, device, subsets, MLP weights).
         seed: this model's seed (``model_seed(params.base.seed, model_name)``).
     Returns:
-        The content of metrics.json.
+        The content of metrics.json plus the timings ``TIMING_KEYS`` (not written).
     Raises:
         ValueError for an unknown model or data whose channels do not fit the model,
         nbv.resnet.MissingWeights / WeightsError for an MLP model without usable weights.
@@ -156,8 +161,7 @@ def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainCon
             va_loss, va_acc = run_epoch(net, val_data, val_idx, batch_size, device, None,
                                         progress, f"{tag} val")
             row = {"epoch": epoch, "train_loss": tr_loss, "train_acc": tr_acc,
-                   "val_loss": va_loss, "val_acc": va_acc,
-                   "seconds": time.perf_counter() - t0}
+                   "val_loss": va_loss, "val_acc": va_acc}
             history.append(row)
             write_history(out_dir / HISTORY_FILE, history)
             improved = best is None or va_acc > best["val_acc"]
@@ -174,11 +178,10 @@ def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainCon
         "val_loss": best["val_loss"], "train_acc": best["train_acc"],
         "train_loss": best["train_loss"], "epochs": cfg.epochs, "n_train": len(train_idx),
         "n_val": len(val_idx), "batch_size": batch_size, "seed": seed, "device": str(device),
-        "seconds": time.perf_counter() - t_start,
-        "train_samples_per_s": len(train_idx) * cfg.epochs / max(t_train, 1e-9),
     }
     write_json(out_dir / METRICS_FILE, metrics)
-    return metrics
+    return {**metrics, "seconds": time.perf_counter() - t_start,
+            "train_samples_per_s": len(train_idx) * cfg.epochs / max(t_train, 1e-9)}
 
 
 def write_skipped(out_dir: str | Path, model_name: str, reason: str) -> None:

@@ -29,7 +29,8 @@ def main(argv=None) -> None:
         vol = room_volume(frames, scene.bounds_m, base, cfg, progress=True)
     arrays = build_room_samples(args.room, frames, vol, base, cfg, progress=True)
     summary = summarise(arrays, vol)
-    summary["seconds"] = round(time.perf_counter() - t0, 1)
+    seconds = round(time.perf_counter() - t0, 1)  # printed, not stored: outputs are
+    # a function of their inputs and parameters (README, "Same inputs, same bytes")
     attrs = {"room": args.room, "n_views": frames.graph.n_views, "seed": base.seed,
              "params_hash": section_hash(cfg) + section_hash(base),
              "depth_max_m": base.depth_max_m}
@@ -38,7 +39,7 @@ def main(argv=None) -> None:
         write_dome(tmp / DOME_FILE, vol)
         write_json(tmp / "summary.json", summary)
     print(f"{args.room}: {summary['samples']} samples {summary['per_class']}, "
-          f"{summary['all_zero']} all-zero, in {summary['seconds']} s -> {args.out}")
+          f"{summary['all_zero']} all-zero, in {seconds} s -> {args.out}")
 
 
 if __name__ == "__main__":

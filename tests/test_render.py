@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from nbv.camera import Camera
-from nbv.frames import FramesError, read_frames, write_frames
+from nbv.frames import DEPTH_STEP_M, FramesError, quantise_depth, read_frames, write_frames
 from nbv.render import make_renderer, render_views
 from nbv.scenes import load_mesh_file
 from nbv.views import make_view_graph
@@ -94,7 +94,13 @@ def test_frames_round_trip_and_errors(tmp_path, small_camera):
     path = tmp_path / "render.h5"
     write_frames(path, depth, graph, small_camera, {"room": "r", "depth_max_m": 5.5})
     fr = read_frames(path)
-    np.testing.assert_array_equal(fr.depth_m, depth)
+    # depth comes back in DEPTH_STEP_M steps: within half a step (+ float32 rounding)
+    assert fr.depth_m.dtype == np.float32 and fr.attrs["depth_step_m"] == DEPTH_STEP_M
+    np.testing.assert_array_equal(fr.depth_m, quantise_depth(depth))
+    assert np.abs(fr.depth_m.astype(np.float64) - depth).max() <= DEPTH_STEP_M / 2 + 5e-7
+    steps = fr.depth_m.astype(np.float64) / DEPTH_STEP_M
+    assert np.abs(steps - np.round(steps)).max() < 0.01
+    assert not np.array_equal(fr.depth_m, depth)  # the input was not on the grid
     np.testing.assert_array_equal(fr.graph.move2, graph.move2)
     np.testing.assert_allclose(fr.graph.T_world_cam, graph.T_world_cam)
     assert fr.camera == small_camera and fr.attrs["room"] == "r"
