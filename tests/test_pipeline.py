@@ -3,8 +3,10 @@
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
 import yaml
@@ -85,6 +87,100 @@ def test_repro_writes_every_room(project):
     assert "OracleDepth2" in explored and "CNN2D" in explored
     assert (project / "eval" / "exploration" / "findings.md").is_file()
     assert _changed_stages(project) == []
+
+
+# --------------------------------------------------------------------------- #
+# Same bytes in another folder; a killed run resumes (README "Same inputs, same bytes")
+# --------------------------------------------------------------------------- #
+KILLED_STAGE = ("stages.samples", "room_000")  # a per-room stage of the tiny pipeline
+TIMING_OUTS = {"eval/exploration/timing.md", "eval/exploration/timing.json"}  # measured ms
+
+
+def _lock_outs(work) -> dict:
+    """{(stage, out path): hash} of every output in a project's dvc.lock."""
+    lock = yaml.safe_load((work / "dvc.lock").read_text())["stages"]
+    return {(stage, o["path"]): o["md5"] for stage, v in lock.items() for o in v.get("outs", [])}
+
+
+def _session_processes(sid: int) -> dict[int, str]:
+    """{pid: command line} of the live processes of session ``sid`` (Linux /proc)."""
+    procs = {}
+    for d in os.listdir("/proc"):
+        try:
+            if d.isdigit() and os.getsid(int(d)) == sid:
+                stat = open(f"/proc/{d}/stat").read()
+                if stat.rsplit(")", 1)[1].split()[0] != "Z":
+                    procs[int(d)] = open(f"/proc/{d}/cmdline").read().replace("\0", " ")
+        except OSError:  # gone meanwhile
+            pass
+    return procs
+
+
+@pytest.fixture(scope="module")
+def second_project(project, tmp_path_factory):
+    """A second scratch project from the first one's code, parameters and mesh, built
+    by other processes in another folder: its `dvc repro` is killed with SIGKILL (dvc
+    and the stage it runs: the whole process group) while samples@room_000 is
+    computing, then `dvc repro` runs again to the end. Returns (folder, what the kill
+    left)."""
+    work = tmp_path_factory.mktemp("second")
+    for name in ["nbv", "stages", "tests", "params.yaml", "dvc.yaml", ".dvcignore"]:
+        src = project / name
+        if src.is_dir():
+            shutil.copytree(src, work / name, ignore=shutil.ignore_patterns("__pycache__"))
+        else:
+            shutil.copy(src, work / name)
+    _run(["git", "init", "-q"], work)
+    _run(["dvc", "init", "-q"], work)
+    _run(["dvc", "config", "core.analytics", "false"], work)
+    env = {**os.environ, "PATH": f"{os.path.dirname(sys.executable)}:{os.environ['PATH']}"}
+    proc = subprocess.Popen(["dvc", "repro"], cwd=work, env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline, stage_pid = time.monotonic() + 600, None
+    while stage_pid is None and proc.poll() is None and time.monotonic() < deadline:
+        stage_pid = next((pid for pid, cmd in _session_processes(proc.pid).items()
+                          if all(w in cmd for w in KILLED_STAGE)), None)
+        time.sleep(0.02)
+    if stage_pid is None:
+        os.killpg(proc.pid, signal.SIGKILL)
+        pytest.fail(f"{' '.join(KILLED_STAGE)} never ran (dvc repro exit {proc.poll()})")
+    time.sleep(1.0)  # into the stage's work (reading the render file, numba, the volume)
+    alive = stage_pid in _session_processes(proc.pid)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    killed = {"stage_alive": alive, "lock": set(s for s, _ in _lock_outs(work))
+              if (work / "dvc.lock").exists() else set(),
+              "out_exists": (work / "data" / "samples" / "room_000").exists(),
+              "leftovers": sorted(p.name for p in (work / "data").rglob("*.part"))}
+    _run(["dvc", "repro"], work)
+    return work, killed
+
+
+def test_same_params_same_bytes_in_another_folder(project, second_project):
+    """Every stage's outputs, models included, hash the same in both dvc.lock files;
+    only the declared timing files (measured milliseconds) may differ."""
+    work, _ = second_project
+    first, second = _lock_outs(project), _lock_outs(work)
+    assert sorted(first) == sorted(second)
+    assert {path for _, path in first} >= TIMING_OUTS
+    differ = sorted(k for k in first if first[k] != second[k] and k[1] not in TIMING_OUTS)
+    assert differ == [], f"outputs that differ between the two folders: {differ}"
+    assert ("train@CNN2D", "models/CNN2D") in first and len(first) > 20
+
+
+def test_killed_repro_resumes_to_the_uninterrupted_result(project, second_project):
+    work, killed = second_project
+    # the kill hit the stage mid-way: it was running, it never finished, no output
+    assert killed["stage_alive"]
+    assert "render@room_000" in killed["lock"] and "samples@room_000" not in killed["lock"]
+    assert not killed["out_exists"]
+    # the second `dvc repro` completed: nothing left to run, every output as the first
+    # project's uninterrupted run (test above: across the whole pipeline)
+    assert _changed_stages(work) == []
+    first, second = _lock_outs(project), _lock_outs(work)
+    assert second[("samples@room_000", "data/samples/room_000")] == \
+        first[("samples@room_000", "data/samples/room_000")]
+    assert second[("train@CNN2D", "models/CNN2D")] == first[("train@CNN2D", "models/CNN2D")]
 
 
 def test_render_param_reruns_only_render(project):
