@@ -138,7 +138,11 @@ def save_checkpoint(path: Path, model_name: str, model: nn.Module, net: nn.Modul
                        for k, v in net.state_dict().items()},
     }
     with atomic_path(path) as tmp:
-        torch.save(ckpt, tmp)
+        # A file object, not the path: torch.save names the archive's folder after the
+        # file it writes, and the temporary file's name is random; from a file object
+        # it is always "archive", so the same checkpoint gives the same bytes.
+        with open(tmp, "wb") as f:
+            torch.save(ckpt, f)
 
 
 def write_skipped(out_dir: str | Path, model_name: str, reason: str) -> dict:

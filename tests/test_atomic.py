@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import torch
 
-from nbv.frames import FRAMES_FILE, read_frames, write_frames
+from nbv.frames import FRAMES_FILE, quantise_depth, read_frames, write_frames
 from nbv.io import atomic_dir, write_json
 from nbv.room_volume import DOME_FILE, RoomVolume, read_dome, write_dome
 from nbv.samplefile import SAMPLES_FILE, read_samples, write_samples
@@ -57,9 +57,9 @@ def test_write_frames_fails_mid_write(tmp_path, small_camera, monkeypatch):
     rng = np.random.default_rng(0)
     depth = rng.uniform(0.5, 5.0, (graph.n_views, 60, 80)).astype(np.float32)
     path = tmp_path / "room" / FRAMES_FILE
-    # depth_m is written with create_dataset, the rest with __setitem__: fail on the
-    # second array, after the whole depth stack is in the file.
-    seen = fail_hdf5_after(monkeypatch, 1, "__setitem__")
+    # depth_m is the first array written: fail on the second, after the whole depth
+    # stack is in the file.
+    seen = fail_hdf5_after(monkeypatch, 1)
     with pytest.raises(Injected):
         write_frames(path, depth, graph, small_camera, {"room": "r"})
     assert seen[-1] > depth.nbytes / 4  # the depth stack was out (gzip 1 of noise)
@@ -67,12 +67,12 @@ def test_write_frames_fails_mid_write(tmp_path, small_camera, monkeypatch):
     # over an older complete file: the old one stays, whole
     monkeypatch.undo()
     write_frames(path, depth, graph, small_camera, {"room": "old"})
-    fail_hdf5_after(monkeypatch, 1, "__setitem__")
+    fail_hdf5_after(monkeypatch, 1)
     with pytest.raises(Injected):
         write_frames(path, depth * 0.5, graph, small_camera, {"room": "new"})
     monkeypatch.undo()
     fr = read_frames(path)
-    assert fr.attrs["room"] == "old" and np.array_equal(fr.depth_m, depth)
+    assert fr.attrs["room"] == "old" and np.array_equal(fr.depth_m, quantise_depth(depth))
     assert not part_files(tmp_path)
 
 

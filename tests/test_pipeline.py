@@ -164,19 +164,9 @@ def test_same_params_same_bytes_in_another_folder(project, second_project):
     first, second = _lock_outs(project), _lock_outs(work)
     assert sorted(first) == sorted(second)
     assert {path for _, path in first} >= TIMING_OUTS
-    differ = sorted(k for k in first if first[k] != second[k] and k[1] not in TIMING_OUTS
-                    and not k[0].startswith("train@"))
+    differ = sorted(k for k in first if first[k] != second[k] and k[1] not in TIMING_OUTS)
     assert differ == [], f"outputs that differ between the two folders: {differ}"
     assert len(first) > 20
-
-
-@pytest.mark.xfail(strict=True, reason="open: CPU training is not yet bit-reproducible "
-                   "across processes (models/CNN2D history.csv and model.pt differed)")
-def test_models_same_bytes_in_another_folder(project, second_project):
-    work, _ = second_project
-    first, second = _lock_outs(project), _lock_outs(work)
-    differ = sorted(k for k in first if first[k] != second[k] and k[0].startswith("train@"))
-    assert differ == [], f"models that differ between the two folders: {differ}"
 
 
 def test_killed_repro_resumes_to_the_uninterrupted_result(project, second_project):

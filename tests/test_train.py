@@ -272,3 +272,17 @@ def test_train_stage(tmp_path, monkeypatch, capsys):
     patch_stage(monkeypatch, stage, fake_params(mlp_weights_path=str(tmp_path / "none.pth")))
     with pytest.raises(SystemExit, match="none.pth: ResNet-101 weights file not found"):
         stage.main(["--model", "MLP2D", "--dataset", "unused", "--out", str(tmp_path / "y")])
+
+
+def test_the_same_checkpoint_is_the_same_bytes_in_another_folder(tmp_path):
+    """torch.save names its archive's folder after the file it writes; through the
+    atomic temporary file that name would be random."""
+    from nbv.checkpoint import save_checkpoint
+    from nbv.nets import make_model
+
+    torch.manual_seed(0)
+    net = make_model("CNNDepth")
+    paths = [tmp_path / d / "model.pt" for d in ("a", "b")]
+    for p in paths:
+        save_checkpoint(p, "CNNDepth", net, net, config(), 0, 1, {"val_acc": 0.5}, 10, 5)
+    assert paths[0].read_bytes() == paths[1].read_bytes()
