@@ -93,6 +93,11 @@ stages:
       - nbv/dataset.py
       - nbv/shards.py
       - nbv/samplefile.py
+      - nbv/config.py
+      - nbv/inputs.py
+      - nbv/io.py
+      - nbv/utility.py
+      - nbv/volume.py
     params:
       - base.seed
       - base.depth_max_m
@@ -136,22 +141,36 @@ stages:
         - models/${item}
 
   evaluate:
-    cmd: python -m stages.evaluate --models-dir models --dataset data/dataset --out eval/classification
+    cmd: >-
+      python -m stages.evaluate --models-dir models --dataset data/dataset
+      --samples data/samples --out eval/classification
     deps:
       - models
       - data/dataset/test
+      - data/dataset/manifest.json
+      - data/samples
       - stages/evaluate.py
       - stages/_common.py
       - nbv/evaluate.py
+      - nbv/dataset.py
       - nbv/train.py
       - nbv/nets.py
       - nbv/inputs.py
       - nbv/shards.py
+      - nbv/samplefile.py
+      - nbv/config.py
+      - nbv/io.py
+      - nbv/resnet.py
+      - nbv/utility.py
+      - nbv/volume.py
     params:
       - base.seed
       - base.depth_max_m
+      - dataset.train_rooms
+      - dataset.cap_per_class
       - train.models
       - train.mlp_weights_path
+      - explore.rooms
       - evaluate
     outs:
       - eval/classification/table.md:
@@ -219,6 +238,28 @@ stages:
           cache: false
     metrics:
       - eval/exploration/metrics.json:
+          cache: false
+
+  compare:
+    cmd: >-
+      python -m stages.compare --classification eval/classification/metrics.json
+      --exploration eval/exploration/metrics.json --out eval/comparison
+    deps:
+      - eval/classification/metrics.json
+      - eval/exploration/metrics.json
+      - stages/compare.py
+      - stages/_common.py
+      - nbv/compare.py
+      - nbv/config.py
+      - nbv/inputs.py
+      - nbv/io.py
+      - nbv/utility.py
+      - nbv/volume.py
+    outs:
+      - eval/comparison/table.md:
+          cache: false
+    metrics:
+      - eval/comparison/metrics.json:
           cache: false
 
 # Training curves (dvc plots show) and best-epoch metrics (dvc metrics show) of the CNNs.

@@ -55,7 +55,10 @@ samples:
 
 dataset:                     # balanced, split HDF5 shards (docs/dataset-schema.md)
   train_rooms: [room_000, room_001, room_002]  # never an exploration room
-  split_by: sample           # sample: each class cut train/val/test | room: whole rooms per split
+  split_by: view             # the unit no two splits share (README "Which figure to trust"):
+                             # view: all samples of a (room, view) in one split (3 rooms: too
+                             # few for room) | room: whole rooms (enough rooms, e.g. 33) |
+                             # sample: the paper's protocol, views shared across splits
   fractions: [0.70, 0.15, 0.15]  # train, val, test; sum to 1
   cap_per_class: null        # at most this many samples per class (paper: 100000); null = rarest
   shard_size: 4096           # samples per HDF5 shard
@@ -81,7 +84,8 @@ evaluate:
   batch_size: 256
   device: auto
   num_threads: 0
-  max_test_samples: null     # null = the whole test split
+  max_test_samples: null     # null = the whole test split (and all unseen-room samples)
+  unseen_rooms: null         # also scored, never in the dataset; null = explore.rooms, [] = none
 
 explore:                     # the exploration benchmark (docs/exploration.md)
   rooms: [room_003, morse]   # held out for the exploration benchmark, never trained on

@@ -213,8 +213,12 @@ class Dataset:
 
     train_rooms: tuple[str, ...]
     """Rooms whose samples make the dataset; never a room held out for exploration."""
-    split_by: Literal["sample", "room"] = "sample"
-    """``sample``: each class cut 70/15/15; ``room``: whole rooms go to one split."""
+    split_by: Literal["view", "room", "sample"] = "view"
+    """The unit no two splits share. ``view``: every sample of one (room, view) in one
+    split, each room's views cut 70/15/15; ``room``: whole rooms go to one split (needs
+    enough rooms for the fractions to mean something); ``sample``: each class cut
+    70/15/15 sample by sample, the paper's protocol, which puts one view's depth (and
+    overlapping histories) in train, val and test alike."""
     fractions: tuple[float, float, float] = (0.70, 0.15, 0.15)
     """Train, validation, test; sum to 1 (the paper's 75-15-15 sums to 105)."""
     cap_per_class: int | None = None
@@ -323,9 +327,17 @@ class Evaluate:
     num_threads: int
     """CPU threads for torch (0 = torch's default, one per core)."""
     max_test_samples: int | None
-    """Evaluate on a seeded random subset of this many test samples (null = all)."""
+    """Evaluate on a seeded random subset of this many test (and unseen-room) samples
+    (null = all)."""
+    unseen_rooms: tuple[str, ...] | None = None
+    """Rooms that never entered the dataset whose samples every model is also scored
+    on (balanced like a split); null = the exploration rooms (``explore.rooms``),
+    [] = none."""
 
     def validate(self, key: str) -> None:
+        if self.unseen_rooms is not None and len(set(self.unseen_rooms)) != len(self.unseen_rooms):
+            raise ConfigError(f"{key}.unseen_rooms: a room is listed twice: "
+                              f"{list(self.unseen_rooms)}")
         if self.batch_size < 1:
             raise ConfigError(f"{key}.batch_size: must be >= 1, got {self.batch_size}")
         if self.num_threads < 0:
@@ -432,8 +444,9 @@ class Params:
             raise ConfigError(f"rooms: a room is listed twice: {list(self.rooms)}")
         for name in self.rooms:
             self.scenes.room(name)
-        for section in ("dataset.train_rooms", "explore.rooms"):
-            listed = self.dataset.train_rooms if section.startswith("dataset") else self.explore.rooms
+        for section, listed in (("dataset.train_rooms", self.dataset.train_rooms),
+                                ("explore.rooms", self.explore.rooms),
+                                ("evaluate.unseen_rooms", self.evaluate.unseen_rooms or ())):
             for name in listed:
                 if name not in self.rooms:
                     raise ConfigError(f"{section}: {name!r} is not in rooms {list(self.rooms)}")
@@ -441,6 +454,18 @@ class Params:
         if both:
             raise ConfigError(f"dataset.train_rooms: {sorted(both)[0]!r} is also an exploration "
                               "room (explore.rooms); held-out rooms never enter the dataset")
+        both = set(self.dataset.train_rooms) & set(self.unseen_rooms)
+        if both:
+            raise ConfigError(f"evaluate.unseen_rooms: {sorted(both)[0]!r} is a training room "
+                              "(dataset.train_rooms); unseen rooms never enter the dataset")
+
+    @property
+    def unseen_rooms(self) -> tuple[str, ...]:
+        """The rooms the evaluate stage scores besides the test split (``evaluate.unseen_rooms``,
+        null = ``explore.rooms``)."""
+        if self.evaluate.unseen_rooms is None:
+            return tuple(self.explore.rooms)
+        return tuple(self.evaluate.unseen_rooms)
 
 
 # --------------------------------------------------------------------------- #

@@ -7,13 +7,19 @@ Pure library code (no DVC): ``stages/dataset.py`` is its command line.
    file, view, level, combination, history, gains). Rooms held out for exploration
    are not in ``train_rooms``; ``exclude_rooms`` makes that an error, not a hope.
 2. ``balance``: down-sample every class to the rarest (optionally capped).
-3. ``split_by_sample`` / ``split_by_room``: train / val / test, every class balanced
-   in every split.
+3. ``split_by_view`` (the default) / ``split_by_room`` / ``split_by_sample``: train /
+   val / test, every class balanced in every split. The unit of a split is what never
+   appears in two splits: a (room, view) (all 34-42 samples of a view, which share the
+   view's depth input), a whole room, or a single sample. ``sample`` is the paper's
+   protocol and shares views across splits: the same depth image (and overlapping
+   histories) is in train, val and test, so its val/test figures measure memory as
+   well as generalisation.
 4. ``write_dataset``: HDF5 shards per split (``nbv.shards``) and a manifest.
 
 Randomness: every draw comes from ``np.random.default_rng([seed, stream, ...])`` with
 ``seed`` the root seed and ``stream`` the CRC-32 of a fixed name per step
-(``dataset/balance``, ``dataset/split``, ``dataset/rooms``) and the class (and split)
+(``dataset/balance``, ``dataset/split``, ``dataset/rooms``, ``dataset/views``) and the
+class, room or split
 it serves, so each step is reproducible on its own. Never global seeding.
 """
 
@@ -41,6 +47,7 @@ MANIFEST_FILE = "manifest.json"
 LIGHT_KEYS = ("view", "level", "level_index", "combination", "history", "gains", "label",
               "n_tied", "all_zero")
 BLOCK_ROWS = 2048  # samples-file rows read at a time when writing shards
+SPLIT_UNITS = {"view": "(room, view)", "room": "room", "sample": "sample"}
 
 
 def _stream(name: str) -> int:
@@ -202,30 +209,96 @@ def assign_rooms(rooms: Sequence[str], fractions: Sequence[float],
             for s, part in zip(SPLITS, np.split(np.array(order, dtype=object), cuts))}
 
 
-def split_by_room(pool: Pool, fractions: Sequence[float], seed: int,
-                  cap_per_class: int | None = None) -> tuple[dict[str, np.ndarray],
-                                                             dict[str, tuple[str, ...]]]:
-    """Rooms to splits (``assign_rooms``), then each split balanced on its own.
+def _balance_each(pool: Pool, members: dict[str, np.ndarray], fractions: Sequence[float],
+                  seed: int, cap_per_class: int | None, units: dict[str, str]
+                  ) -> dict[str, np.ndarray]:
+    """Balance each split's candidate pool indices on its own.
 
     Split s keeps, per class, its own rarest class count, capped at
     round(cap_per_class * f_s) when a cap is given (``balance`` with stream = the
-    split's index). Returns (indices per split, rooms per split).
+    split's index). ``units`` names each split's units in an error.
     """
-    rooms = assign_rooms(pool.rooms, fractions, seed)
     out = {}
     for si, (s, f) in enumerate(zip(SPLITS, fractions)):
-        ids = [pool.rooms.index(r) for r in rooms[s]]
-        members = np.flatnonzero(np.isin(pool.room, ids))
-        if not len(members):
-            out[s] = members.astype(np.int64)
+        m = members[s]
+        if not len(m):
+            out[s] = m.astype(np.int64)
             continue
         cap = None if cap_per_class is None else max(1, int(np.floor(cap_per_class * f + 0.5)))
         try:
-            sel = balance(pool.label[members], seed, cap, stream=(si,))
+            sel = balance(pool.label[m], seed, cap, stream=(si,))
         except DatasetError as exc:
-            raise DatasetError(f"split {s!r} (rooms {list(rooms[s])}): {exc}") from None
-        out[s] = members[sel]
-    return out, rooms
+            raise DatasetError(f"split {s!r} ({units[s]}): {exc}") from None
+        out[s] = m[sel]
+    return out
+
+
+def split_by_room(pool: Pool, fractions: Sequence[float], seed: int,
+                  cap_per_class: int | None = None) -> tuple[dict[str, np.ndarray],
+                                                             dict[str, tuple[str, ...]]]:
+    """Rooms to splits (``assign_rooms``), then each split balanced on its own
+    (``_balance_each``). Returns (indices per split, rooms per split)."""
+    rooms = assign_rooms(pool.rooms, fractions, seed)
+    members = {s: np.flatnonzero(np.isin(pool.room, [pool.rooms.index(r) for r in rooms[s]]))
+               for s in SPLITS}
+    units = {s: f"rooms {list(rooms[s])}" for s in SPLITS}
+    return _balance_each(pool, members, fractions, seed, cap_per_class, units), rooms
+
+
+def assign_views(pool: Pool, fractions: Sequence[float], seed: int) -> np.ndarray:
+    """(M,) int8 split index (0 train, 1 val, 2 test) of every pool sample, by view.
+
+    Room by room, the room's distinct views (sorted) are permuted with
+    ``default_rng([seed, crc32('dataset/views'), crc32(room)])`` and cut by
+    ``split_counts``: every split gets its share of every room's views, and every
+    sample of one (room, view) lands in the same split.
+    """
+    which = np.full(len(pool), -1, np.int8)
+    view = pool.arrays["view"]
+    for r, name in enumerate(pool.rooms):
+        in_room = pool.room == r
+        views = np.unique(view[in_room])
+        rng = np.random.default_rng([seed, _stream("dataset/views"), _stream(name)])
+        views = views[rng.permutation(len(views))]
+        n_tr, n_va, _ = split_counts(len(views), fractions)
+        for si, part in enumerate(np.split(views, [n_tr, n_tr + n_va])):
+            which[in_room & np.isin(view, part)] = si
+    return which
+
+
+def split_by_view(pool: Pool, fractions: Sequence[float], seed: int,
+                  cap_per_class: int | None = None) -> tuple[dict[str, np.ndarray],
+                                                             dict[str, tuple[str, ...]]]:
+    """(room, view) units to splits (``assign_views``), then each split balanced on its
+    own (``_balance_each``). Returns (indices per split, rooms per split)."""
+    which = assign_views(pool, fractions, seed)
+    members = {s: np.flatnonzero(which == si) for si, s in enumerate(SPLITS)}
+    units = {s: f"{len(_units(pool, members[s]))} (room, view) units" for s in SPLITS}
+    splits = _balance_each(pool, members, fractions, seed, cap_per_class, units)
+    return splits, _rooms_of(pool, splits)
+
+
+def _units(pool: Pool, indices: np.ndarray) -> set[tuple[int, int]]:
+    """The distinct (room index, view) pairs of some pool samples."""
+    return set(zip(pool.room[indices].tolist(), pool.arrays["view"][indices].tolist()))
+
+
+def _rooms_of(pool: Pool, splits: dict[str, np.ndarray]) -> dict[str, tuple[str, ...]]:
+    return {s: tuple(r for i, r in enumerate(pool.rooms) if (pool.room[v] == i).any())
+            for s, v in splits.items()}
+
+
+def shared_units(pool: Pool, splits: dict[str, np.ndarray]) -> dict[str, int]:
+    """How many (room, view) units and rooms two splits share (0 = no leak):
+    ``{"views_train_val": .., "views_train_test": .., "views_val_test": .., "rooms_...": ..}``."""
+    views = {s: _units(pool, splits[s]) for s in SPLITS}
+    rooms = {s: {r for r, _ in views[s]} for s in SPLITS}
+    out = {}
+    for what, sets in (("views", views), ("rooms", rooms)):
+        for i, a in enumerate(SPLITS):
+            for b in SPLITS[i + 1:]:
+                out[f"{what}_{a}_{b}"] = len(sets[a] & sets[b])
+    return out
 
 
 def make_splits(pool: Pool, cfg: DatasetConfig, seed: int) -> tuple[dict[str, np.ndarray],
@@ -233,11 +306,32 @@ def make_splits(pool: Pool, cfg: DatasetConfig, seed: int) -> tuple[dict[str, np
     """Balanced splits as configured: (sorted pool indices per split, rooms per split)."""
     if cfg.split_by == "room":
         return split_by_room(pool, cfg.fractions, seed, cfg.cap_per_class)
+    if cfg.split_by == "view":
+        return split_by_view(pool, cfg.fractions, seed, cfg.cap_per_class)
     idx = balance(pool.label, seed, cfg.cap_per_class)
     splits = split_by_sample(pool.label, idx, cfg.fractions, seed)
-    rooms = {s: tuple(r for i, r in enumerate(pool.rooms) if (pool.room[v] == i).any())
-             for s, v in splits.items()}
-    return splits, rooms
+    return splits, _rooms_of(pool, splits)
+
+
+def held_out_pool(samples_dir: str | Path, rooms: Sequence[str], dataset_rooms: Sequence[str],
+                  seed: int, cap_per_class: int | None = None) -> tuple[Pool, np.ndarray]:
+    """The samples of rooms that never entered the dataset, balanced like a split.
+
+    ``gather`` of ``rooms`` (all-zero samples dropped) refusing any room of
+    ``dataset_rooms``, then every class down-sampled to the rarest over all of them
+    (capped at ``cap_per_class``) with ``balance`` on its own stream
+    (``dataset/held_out``). Returns (pool, sorted balanced pool indices).
+    """
+    both = sorted(set(rooms) & set(dataset_rooms))
+    if both:
+        raise ConfigError(f"evaluate.unseen_rooms: {both[0]!r} is a training room "
+                          "(dataset.train_rooms); unseen rooms never enter the dataset")
+    pool = gather(samples_dir, rooms)
+    try:
+        idx = balance(pool.label, seed, cap_per_class, stream=(_stream("dataset/held_out"),))
+    except DatasetError as exc:
+        raise DatasetError(f"unseen rooms {list(rooms)}: {exc}") from None
+    return pool, idx
 
 
 # --------------------------------------------------------------------------- #
@@ -371,6 +465,8 @@ def make_manifest(pool: Pool, splits: dict[str, np.ndarray],
         "seed": int(seed),
         "code_version": __version__,
         "split_by": cfg.split_by,
+        # The unit that never appears in two splits ("sample": views are shared).
+        "split_unit": SPLIT_UNITS[cfg.split_by],
         "n_samples": int(total),
         "counts": {s: _class_counts(pool.label[splits[s]]) for s in SPLITS},
         "fractions": {s: round(len(splits[s]) / total, 6) if total else 0.0 for s in SPLITS},
@@ -379,6 +475,9 @@ def make_manifest(pool: Pool, splits: dict[str, np.ndarray],
         # Comma-separated strings, not lists: ``dvc metrics show`` skips lists.
         "rooms": {s: ",".join(split_rooms[s]) for s in SPLITS},
         "n_rooms": {s: len(split_rooms[s]) for s in SPLITS},
+        "n_views": {s: len(_units(pool, splits[s])) for s in SPLITS},
+        # (room, view) units and rooms found in two splits: 0 unless split_by is sample.
+        "shared": shared_units(pool, splits),
         "shards": shards,
         "samples_params_hash": dict(pool.samples_hash),
     }

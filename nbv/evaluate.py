@@ -10,6 +10,12 @@ Metrics, for the four directions (classes) up, down, left, right:
   (scikit-learn's ``average="macro"``; the average F1 is the mean of the per-direction
   F1, not the F1 of the averages);
 - accuracy ``trace(cm) / sum(cm)`` (equal to the average recall on a balanced split).
+
+Two sets are scored: the dataset's test split (its protocol is the dataset's
+``split_by``, recorded in the manifest) and the samples of the unseen rooms
+(``evaluate.unseen_rooms``, by default the exploration rooms), which never entered
+the dataset, balanced like a split (``nbv.dataset.held_out_pool``) and read straight
+from their samples files with the inputs the shards would hold (``UnseenSamples``).
 """
 
 from __future__ import annotations
@@ -120,6 +126,79 @@ def evaluate_model(checkpoint, test_data, batch_size: int = 256, device: str = "
 
 
 # --------------------------------------------------------------------------- #
+# The unseen rooms' samples
+# --------------------------------------------------------------------------- #
+class UnseenSamples:
+    """The balanced samples of rooms outside the dataset, in memory, model-agnostic.
+
+    Holds what a shard would (``nbv.dataset.write_dataset``): each room's per-view depth
+    and scaled depth, and per sample its utility input (clipped to [0, 1], as the shards
+    are), label, room and view. ``for_model(m)`` gives ``nbv.train.Data`` of m's inputs.
+    """
+
+    def __init__(self, samples_dir: str | Path, rooms, dataset_rooms, seed: int,
+                 cap_per_class: int | None = None):
+        from .dataset import held_out_pool
+        from .samplefile import read_samples
+
+        pool, idx = held_out_pool(samples_dir, rooms, dataset_rooms, seed, cap_per_class)
+        self.rooms = pool.rooms
+        self.labels = pool.label[idx].astype(np.int64)
+        self.room = pool.room[idx].astype(np.int64)
+        self.view = pool.arrays["view"][idx].astype(np.int64)
+        self.utility = np.empty((len(idx), 64, 64), np.float32)
+        self.depth, self.scaled_depth, offset = [], [], 0
+        for r, path in enumerate(pool.paths):
+            mine = np.flatnonzero(self.room == r)
+            a, _ = read_samples(path, ["utility", "depth", "scaled_depth"])
+            self.utility[mine] = np.clip(a["utility"][pool.row[idx[mine]]], 0, 1)
+            self.depth.append(a["depth"])
+            self.scaled_depth.append(a["scaled_depth"])
+            self.view[mine] += offset  # index into the rooms' stacked views
+            offset += len(a["depth"])
+        self.depth = np.concatenate(self.depth)
+        self.scaled_depth = np.concatenate(self.scaled_depth)
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+    def class_counts(self) -> np.ndarray:
+        return np.bincount(self.labels, minlength=4)
+
+    def inputs(self, model: str, indices, depth_max_m: float) -> np.ndarray:
+        """(B, C, 64, 64) float32 inputs of ``model`` (``nbv.inputs.build_inputs``)."""
+        from .inputs import build_inputs
+
+        idx = np.asarray(indices, np.int64)
+        v = self.view[idx]
+        return build_inputs(model, self.depth[v], self.scaled_depth[v], self.utility[idx],
+                            depth_max_m)
+
+    def for_model(self, model: str, depth_max_m: float) -> "_ModelView":
+        return _ModelView(self, model, float(depth_max_m))
+
+
+class _ModelView:
+    """``nbv.train.Data`` of one model's inputs over ``UnseenSamples``."""
+
+    def __init__(self, samples: UnseenSamples, model: str, depth_max_m: float):
+        from .inputs import n_channels
+
+        self.samples, self.model, self.depth_max_m = samples, model, depth_max_m
+        self.n_channels = n_channels(model)
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def batch(self, indices):
+        import torch
+
+        idx = np.asarray(indices, np.int64)
+        x = self.samples.inputs(self.model, idx, self.depth_max_m)
+        return torch.from_numpy(x), torch.from_numpy(self.samples.labels[idx])
+
+
+# --------------------------------------------------------------------------- #
 # Reports
 # --------------------------------------------------------------------------- #
 def confusion_png(cm: np.ndarray, path: str | Path, title: str) -> Path:
@@ -156,26 +235,36 @@ def _fmt(v: float) -> str:
     return f"{v:.3f}"
 
 
-def markdown_table(results: dict[str, dict]) -> str:
+def markdown_table(results: dict[str, dict], unseen: dict[str, dict] | None = None) -> str:
     """Our test metrics beside the paper's Table 1, one markdown table.
 
     ``results``: model -> ``evaluate_model`` output, or ``{"skipped": True, "reason":
     ...}``. Rows in the paper's order (then any other model), each model's row of ours
     followed by the paper's; models absent from ``results`` show the paper's row only.
+    ``unseen``: model -> ``evaluate_model`` output on the unseen rooms: three more
+    columns (avg F1, accuracy, samples) on our rows; None = no such columns.
     """
     head = ("| model | source | recall up | down | left | right | avg precision | avg recall "
             "| avg F1 | accuracy | test samples |")
-    lines = [head, "|" + "---|" * 11]
+    extra = 3 if unseen is not None else 0
+    if extra:
+        head += " unseen-room avg F1 | unseen-room accuracy | unseen-room samples |"
+    lines = [head, "|" + "---|" * (11 + extra)]
     order = list(PAPER_TABLE1) + [m for m in results if m not in PAPER_TABLE1]
     for m in order:
         r = results.get(m)
         if r is not None and r.get("skipped"):
             why = r.get("reason", "").split(";")[0].split("skipped: ")[-1]
-            lines.append(f"| {m} | ours | skipped: {why} | | | | | | | | |")
+            lines.append(f"| {m} | ours | skipped: {why} | | | | | | | | |" + " |" * extra)
         elif r is not None:
             cells = " | ".join(_fmt(r[k]) for k in TABLE_KEYS)
-            lines.append(f"| {m} | ours | {cells} | {_fmt(r['accuracy'])} | {r['n_test']} |")
+            row = f"| {m} | ours | {cells} | {_fmt(r['accuracy'])} | {r['n_test']} |"
+            if extra:
+                u = unseen.get(m)
+                row += (f" {_fmt(u['f1'])} | {_fmt(u['accuracy'])} | {u['n_test']} |"
+                        if u else " | | |")
+            lines.append(row)
         if m in PAPER_TABLE1:
             cells = " | ".join(f"{v:g}" for v in PAPER_TABLE1[m])
-            lines.append(f"| {m} | paper | {cells} | | |")
+            lines.append(f"| {m} | paper | {cells} | | |" + " |" * extra)
     return "\n".join(lines) + "\n"

@@ -54,6 +54,13 @@ def test_project_params_load(params):
     (lambda r: r["dataset"].update(train_rooms=["room_000", "morse"]),
      "'morse' is also an exploration room"),
     (lambda r: r["explore"].update(rooms=["room_042"]), "explore.rooms: 'room_042' is not in rooms"),
+    (lambda r: r["evaluate"].update(unseen_rooms=["room_003", "room_001"]),
+     "evaluate.unseen_rooms: 'room_001' is a training room"),
+    (lambda r: r["evaluate"].update(unseen_rooms=["room_042"]),
+     "evaluate.unseen_rooms: 'room_042' is not in rooms"),
+    (lambda r: r["evaluate"].update(unseen_rooms=["morse", "morse"]),
+     "evaluate.unseen_rooms: a room is listed twice"),
+    (lambda r: r["dataset"].update(split_by="views"), "dataset.split_by: expected one of"),
 ])
 def test_bad_params_name_the_key(tmp_path, mutate, key):
     path = _write(tmp_path, mutate)
@@ -61,6 +68,16 @@ def test_bad_params_name_the_key(tmp_path, mutate, key):
         load_params(path)
     assert key in str(info.value)
     assert str(path) in str(info.value)
+
+
+def test_unseen_rooms_default_to_the_exploration_rooms(tmp_path):
+    params = load_params(ROOT / "params.yaml")
+    assert params.evaluate.unseen_rooms is None
+    assert params.unseen_rooms == params.explore.rooms
+    path = _write(tmp_path, lambda r: r["evaluate"].update(unseen_rooms=["morse"]))
+    assert load_params(path).unseen_rooms == ("morse",)
+    path = _write(tmp_path, lambda r: r["evaluate"].update(unseen_rooms=[]))
+    assert load_params(path).unseen_rooms == ()
 
 
 def test_missing_file_and_bad_yaml(tmp_path):

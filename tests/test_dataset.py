@@ -7,7 +7,7 @@ import pytest
 
 from nbv.config import ConfigError, from_dict
 from nbv.dataset import (DatasetConfig, DatasetError, assign_rooms, balance, gather,
-                         split_by_sample, split_counts)
+                         held_out_pool, split_by_sample, split_counts)
 from nbv.samplefile import SAMPLES_FILE, read_samples
 from nbv.shards import SCHEMA, SPLITS, read_shard
 
@@ -19,7 +19,13 @@ ROOMS = ("room_a", "room_b", "room_c")
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
     """(samples_dir, out_dir, manifest) of a by-sample dataset of ROOMS (room_x held out)."""
-    return build_small_dataset(tmp_path_factory.mktemp("ds"), ROOMS)
+    return build_small_dataset(tmp_path_factory.mktemp("ds"), ROOMS, split_by="sample")
+
+
+@pytest.fixture(scope="module")
+def built_view(tmp_path_factory):
+    """(samples_dir, out_dir, manifest) of a by-view dataset (the default) of ROOMS."""
+    return build_small_dataset(tmp_path_factory.mktemp("dsv"), ROOMS)
 
 
 def _split_arrays(out, manifest, split, keys=None):
@@ -36,7 +42,7 @@ def _split_arrays(out, manifest, split, keys=None):
     ({"fractions": [0.0, 0.5, 0.5]}, "dataset.fractions: need train > 0"),
     ({"cap_per_class": 0}, "dataset.cap_per_class"),
     ({"shard_size": 0}, "dataset.shard_size"),
-    ({"split_by": "view"}, "dataset.split_by: expected one of"),
+    ({"split_by": "voxel"}, "dataset.split_by: expected one of"),
     ({"compression": "zstd"}, "dataset.compression: expected one of"),
     ({"train_rooms": []}, "dataset.train_rooms"),
     ({"train_rooms": ["a", "a"]}, "dataset.train_rooms: a room is listed twice"),
@@ -194,9 +200,10 @@ def test_shards_hold_exactly_their_source_samples(built):
 
 def test_two_runs_give_identical_arrays(tmp_path, built):
     samples, out1, m1 = built
-    _, out2, m2 = build_small_dataset(samples.parent, ROOMS, name="again")
+    _, out2, m2 = build_small_dataset(samples.parent, ROOMS, name="again", split_by="sample")
     assert m1 == m2
-    _, out3, m3 = build_small_dataset(samples.parent, ROOMS, seed=7, name="other_seed")
+    _, out3, m3 = build_small_dataset(samples.parent, ROOMS, seed=7, name="other_seed",
+                                      split_by="sample")
     differs = False
     for s in SPLITS:
         for shard in m1["shards"][s]:
@@ -230,10 +237,83 @@ def test_split_by_room_keeps_rooms_disjoint(tmp_path):
         counts = np.bincount(a["label"], minlength=4)
         assert len(set(counts.tolist())) == 1 and counts[0] > 0, (s, counts)
     assert sorted(seen) == sorted(rooms)
+    assert manifest["split_by"] == "room" and manifest["split_unit"] == "room"
+    assert all(v == 0 for k, v in manifest["shared"].items()), manifest["shared"]
+
+
+# --------------------------------------------------------------------------- #
+# Leaks: the unit of a split never appears in two splits
+# --------------------------------------------------------------------------- #
+def _units_per_split(out, manifest):
+    """split -> set of (room name, view) of its shards' samples."""
+    units = {}
+    for s in SPLITS:
+        a, metas = _split_arrays(out, manifest, s, ["room", "view"])
+        names = np.asarray(metas[0]["rooms"])[a["room"]]
+        units[s] = set(zip(names.tolist(), a["view"].tolist()))
+    return units
+
+
+def test_default_split_is_by_view():
+    import yaml
+
+    from .conftest import ROOT
+
+    assert DatasetConfig(train_rooms=ROOMS).split_by == "view"
+    assert yaml.safe_load((ROOT / "params.yaml").read_text())["dataset"]["split_by"] == "view"
+
+
+def test_split_by_view_puts_no_view_in_two_splits(built_view):
+    _, out, manifest = built_view
+    units = _units_per_split(out, manifest)
+    for i, a in enumerate(SPLITS):
+        assert units[a], a
+        for b in SPLITS[i + 1:]:
+            assert not units[a] & units[b], (a, b, sorted(units[a] & units[b])[:5])
+    assert manifest["split_by"] == "view" and manifest["split_unit"] == "(room, view)"
+    assert {k: v for k, v in manifest["shared"].items() if k.startswith("views")} == {
+        "views_train_val": 0, "views_train_test": 0, "views_val_test": 0}
+    assert [manifest["n_views"][s] for s in SPLITS] == [len(units[s]) for s in SPLITS]
+    for s in SPLITS:  # every room gives views to every split; each split balanced
+        assert {r for r, _ in units[s]} == set(ROOMS), s
+        a, _ = _split_arrays(out, manifest, s, ["label"])
+        counts = np.bincount(a["label"], minlength=4)
+        assert len(set(counts.tolist())) == 1 and counts[0] > 0, (s, counts)
+    # 12 views per room cut 70/15/15 (split_counts: 8, 2, 2) before balancing drops some
+    assert sum(manifest["n_views"].values()) <= 3 * 12
+    assert manifest["n_views"]["val"] <= 3 * 2 and manifest["n_views"]["test"] <= 3 * 2
+
+
+def test_split_by_sample_shares_views_and_says_so(built):
+    # The check above can fail: today's protocol puts one view's samples in several splits.
+    _, out, manifest = built
+    units = _units_per_split(out, manifest)
+    shared = len(units["train"] & units["test"])
+    assert shared > 0 and manifest["shared"]["views_train_test"] == shared
+    assert manifest["split_unit"] == "sample"
+
+
+def test_split_by_view_is_seeded(tmp_path, built_view):
+    samples = built_view[0]
+    _, out1, m1 = build_small_dataset(samples.parent, ROOMS, name="v_again")
+    _, out2, m2 = build_small_dataset(samples.parent, ROOMS, seed=9, name="v_seed9")
+    assert m1 == built_view[2]
+    assert _units_per_split(out1, m1) != _units_per_split(out2, m2)
+
+
+def test_held_out_pool_balanced_and_refuses_training_rooms(built):
+    samples = built[0]
+    pool, idx = held_out_pool(samples, ["room_x"], ROOMS, seed=1)
+    assert pool.rooms == ("room_x",)
+    counts = np.bincount(pool.label[idx], minlength=4)
+    assert len(set(counts.tolist())) == 1 and counts[0] > 0
+    assert counts[0] == np.bincount(pool.label, minlength=4).min()
+    with pytest.raises(ConfigError, match="evaluate.unseen_rooms: 'room_b' is a training room"):
+        held_out_pool(samples, ["room_x", "room_b"], ROOMS, seed=1)
 
 
 def test_cap_per_class(tmp_path):
-    _, _, manifest = build_small_dataset(tmp_path, ROOMS, cap_per_class=40)
+    _, _, manifest = build_small_dataset(tmp_path, ROOMS, cap_per_class=40, split_by="sample")
     assert [manifest["counts"][s]["left"] for s in SPLITS] == list(split_counts(40, (.7, .15, .15)))
 
 

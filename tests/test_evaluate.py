@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from nbv.evaluate import (DIRECTIONS, PAPER_TABLE1, accuracy, classification_metrics,
-                          confusion_matrix, confusion_png, evaluate_model, f1_per_class,
-                          markdown_table, precision_per_class, recall_per_class)
+from nbv.evaluate import (DIRECTIONS, PAPER_TABLE1, UnseenSamples, accuracy,
+                          classification_metrics, confusion_matrix, confusion_png,
+                          evaluate_model, f1_per_class, markdown_table, precision_per_class,
+                          recall_per_class)
 from nbv.train import CheckpointError, train_model
 
 from .test_train import config, fake_params, patch_stage, quadrant_data
@@ -108,50 +109,149 @@ def test_evaluate_model_and_channel_mismatch(tmp_path):
         evaluate_model(tmp_path / "model.pt", quadrant_data(4, 5, 0))
 
 
+def _stage_params(unseen_rooms=(), train_rooms=(), **train_changes):
+    """fake_params plus what the evaluate stage reads of the dataset and unseen rooms."""
+    from types import SimpleNamespace
+
+    params = fake_params(**train_changes)
+    params.dataset = SimpleNamespace(train_rooms=tuple(train_rooms), cap_per_class=None)
+    params.unseen_rooms = tuple(unseen_rooms)
+    return params
+
+
+def _fake_manifest(folder, split_by="view"):
+    folder.mkdir(parents=True, exist_ok=True)
+    shared = {f"{w}_{a}_{b}": 0 for w in ("views", "rooms")
+              for a, b in (("train", "val"), ("train", "test"), ("val", "test"))}
+    (folder / "manifest.json").write_text(json.dumps(
+        {"split_by": split_by, "split_unit": "(room, view)", "shared": shared}))
+    return folder
+
+
 def test_evaluate_stage(tmp_path, monkeypatch):
     import stages.evaluate as evaluate_stage
     import stages.train as train_stage
 
-    params = fake_params(epochs=1, models=["CNNDepth", "CNN2D", "MLP2D"])
+    params = _stage_params(epochs=1, models=["CNNDepth", "CNN2D", "MLP2D"])
     for stage in (train_stage, evaluate_stage):
         patch_stage(monkeypatch, stage, params)
     models = tmp_path / "models"
     for m in params.train.models:
         train_stage.main(["--model", m, "--dataset", "unused", "--out", str(models / m)])
     out = tmp_path / "eval" / "classification"
-    evaluate_stage.main(["--models-dir", str(models), "--dataset", "unused", "--out", str(out)])
+    dataset = _fake_manifest(tmp_path / "dataset")
+    argv = ["--models-dir", str(models), "--dataset", str(dataset), "--samples", "unused",
+            "--out", str(out)]
+    evaluate_stage.main(argv)
     metrics = json.loads((out / "metrics.json").read_text())
-    assert set(metrics) == {"CNNDepth", "CNN2D", "MLP2D"}
-    assert metrics["MLP2D"] == {"skipped": True}
-    assert metrics["CNN2D"]["n_test"] == 24 and 0 <= metrics["CNN2D"]["f1"] <= 1
+    assert set(metrics) == {"protocol", "test"}  # no unseen rooms: no "unseen" key
+    assert metrics["protocol"]["split_by"] == "view"
+    assert set(metrics["test"]) == {"CNNDepth", "CNN2D", "MLP2D"}
+    assert metrics["test"]["MLP2D"] == {"skipped": True}
+    assert metrics["test"]["CNN2D"]["n_test"] == 24 and 0 <= metrics["test"]["CNN2D"]["f1"] <= 1
     assert sorted(p.name for p in (out / "confusion").iterdir()) == ["CNN2D.png", "CNNDepth.png"]
     table = (out / "table.md").read_text()
     assert "| CNN2D | ours |" in table and "| CNN5D | paper |" in table
     assert "| MLP2D | ours | skipped" in table
+    assert "`dataset.split_by: view`" in table and "unseen-room avg F1" not in table
+    # a dataset without a manifest is refused, naming the file
+    with pytest.raises(SystemExit, match="manifest.json: no readable dataset manifest"):
+        evaluate_stage.main([*argv[:3], str(tmp_path / "nodataset"), *argv[4:]])
     # a checkpoint of another model in a model's folder is refused
     (models / "CNN2D" / "model.pt").write_bytes((models / "CNNDepth" / "model.pt").read_bytes())
     with pytest.raises(SystemExit, match="holds CNNDepth, expected CNN2D"):
-        evaluate_stage.main(["--models-dir", str(models), "--dataset", "unused", "--out",
-                             str(out)])
+        evaluate_stage.main(argv)
+
+
+def test_unseen_samples_give_the_inputs_the_shards_would(tmp_path):
+    """A room read by UnseenSamples gives, sample for sample, the same model inputs as
+    the same samples written to shards by the dataset stage and read by ShardDataset."""
+    from nbv.shards import ShardDataset
+
+    from .fixtures_samples import build_small_dataset
+
+    rooms = ("room_a", "room_b")
+    samples, dataset, manifest = build_small_dataset(tmp_path, rooms, extra_rooms=())
+    unseen = UnseenSamples(samples, rooms, dataset_rooms=(), seed=3)
+    counts = unseen.class_counts()
+    assert len(set(counts.tolist())) == 1 and counts[0] > 0  # balanced
+    key = {(unseen.rooms[r], int(v) - 12 * r): i  # 12 views per synthetic room
+           for i, (r, v) in enumerate(zip(unseen.room, unseen.view))}
+    matched = 0
+    for model in ("CNNDepth", "CNN2DScaled", "CNN5D"):
+        shards = ShardDataset(dataset / "test", model, 5.5)
+        rooms_of = np.asarray(shards.rooms)[shards.provenance["room"]]
+        view = shards.provenance["view"]
+        for i in range(len(shards)):
+            # the depth channels depend on the view only: compare them view by view
+            j = key.get((rooms_of[i], int(view[i])))
+            if j is None:
+                continue
+            a = shards.inputs([i])[0]
+            b = unseen.inputs(model, [j], 5.5)[0]
+            np.testing.assert_array_equal(a[:1], b[:1], err_msg=f"{model} depth channel")
+            matched += 1
+    assert matched > 20
+    # the utility input, sample for sample (matched on view, level and combination)
+    from nbv.dataset import held_out_pool
+
+    pool, idx = held_out_pool(samples, rooms, (), seed=3)
+    shards = ShardDataset(dataset / "train", "CNN5D", 5.5)
+    prov = shards.provenance
+    lookup = {(unseen.rooms[pool.room[k]], int(pool.arrays["view"][k]),
+               int(pool.arrays["level"][k] * 10), int(pool.arrays["combination"][k])): n
+              for n, k in enumerate(idx)}
+    hits = 0
+    for i in range(len(shards)):
+        n = lookup.get((shards.rooms[prov["room"][i]], int(prov["view"][i]),
+                        int(prov["level"][i] * 10), int(prov["combination"][i])))
+        if n is not None:
+            np.testing.assert_array_equal(shards.inputs([i])[0],
+                                          unseen.inputs("CNN5D", [n], 5.5)[0])
+            assert shards.labels[i] == unseen.labels[n]
+            hits += 1
+    assert hits > 20
 
 
 def test_stages_on_real_shards(tmp_path, monkeypatch):
-    """train and evaluate read the dataset stage's shards (nbv.shards.ShardDataset)."""
+    """train and evaluate read the dataset stage's shards (nbv.shards.ShardDataset);
+    evaluate also scores the held-out room's samples."""
     import stages.evaluate as evaluate_stage
     import stages.train as train_stage
 
     from .fixtures_samples import build_small_dataset
 
-    _, dataset, _ = build_small_dataset(tmp_path)
-    params = fake_params(epochs=1, models=["CNN5D"], max_train_samples=64)
+    samples, dataset, _ = build_small_dataset(tmp_path)
+    params = _stage_params(unseen_rooms=["room_x"], train_rooms=["room_a", "room_b", "room_c"],
+                           epochs=1, models=["CNN5D"], max_train_samples=64)
     for stage in (train_stage, evaluate_stage):
         monkeypatch.setattr(stage, "params_or_exit", lambda path: params)
     train_stage.main(["--model", "CNN5D", "--dataset", str(dataset),
                       "--out", str(tmp_path / "models" / "CNN5D")])
     out = tmp_path / "eval"
     evaluate_stage.main(["--models-dir", str(tmp_path / "models"), "--dataset", str(dataset),
-                         "--out", str(out)])
+                         "--samples", str(samples), "--out", str(out)])
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["CNN5D"]["n_test"] == sum(sum(row) for row in metrics["CNN5D"]["confusion"])
+    test = metrics["test"]["CNN5D"]
+    assert test["n_test"] == sum(sum(row) for row in test["confusion"])
+    unseen = metrics["unseen"]
+    assert unseen["rooms"] == "room_x"
+    u = unseen["models"]["CNN5D"]
+    assert u["n_test"] == unseen["n_samples"] == sum(sum(row) for row in u["confusion"])
+    assert len({sum(row) for row in u["confusion"]}) == 1  # balanced: equal true counts
+    assert metrics["protocol"] == {"split_by": "view", "split_unit": "(room, view)",
+                                   **{f"{w}_{a}_{b}": 0 for w in ("views",)
+                                      for a, b in (("train", "val"), ("train", "test"),
+                                                   ("val", "test"))},
+                                   **{k: v for k, v in metrics["protocol"].items()
+                                      if k.startswith("rooms")}}
+    table = (out / "table.md").read_text()
+    assert "unseen-room avg F1" in table and f"| {u['f1']:.3f} |" in table
+    assert (out / "confusion" / "CNN5D_unseen.png").is_file()
     trained = json.loads((tmp_path / "models" / "CNN5D" / "metrics.json").read_text())
     assert trained["n_train"] == 64
+    # a training room among the unseen rooms stops the stage, naming the key
+    params.unseen_rooms = ("room_x", "room_a")
+    with pytest.raises(SystemExit, match="evaluate.unseen_rooms: 'room_a' is a training room"):
+        evaluate_stage.main(["--models-dir", str(tmp_path / "models"), "--dataset",
+                             str(dataset), "--samples", str(samples), "--out", str(out)])
