@@ -239,12 +239,10 @@ def test_stages_on_real_shards(tmp_path, monkeypatch):
     u = unseen["models"]["CNN5D"]
     assert u["n_test"] == unseen["n_samples"] == sum(sum(row) for row in u["confusion"])
     assert len({sum(row) for row in u["confusion"]}) == 1  # balanced: equal true counts
-    assert metrics["protocol"] == {"split_by": "view", "split_unit": "(room, view)",
-                                   **{f"{w}_{a}_{b}": 0 for w in ("views",)
-                                      for a, b in (("train", "val"), ("train", "test"),
-                                                   ("val", "test"))},
-                                   **{k: v for k, v in metrics["protocol"].items()
-                                      if k.startswith("rooms")}}
+    protocol = metrics["protocol"]  # the real dataset's manifest: split by view, no leak
+    assert protocol["split_by"] == "view" and protocol["split_unit"] == "(room, view)"
+    assert [protocol[f"views_{a}_{b}"] for a, b in (("train", "val"), ("train", "test"),
+                                                     ("val", "test"))] == [0, 0, 0]
     table = (out / "table.md").read_text()
     assert "unseen-room avg F1" in table and f"| {u['f1']:.3f} |" in table
     assert (out / "confusion" / "CNN5D_unseen.png").is_file()
