@@ -19,8 +19,8 @@ Pure library code (no DVC): ``stages/dataset.py`` is its command line.
 Randomness: every draw comes from ``np.random.default_rng([seed, stream, ...])`` with
 ``seed`` the root seed and ``stream`` the CRC-32 of a fixed name per step
 (``dataset/balance``, ``dataset/split``, ``dataset/rooms``, ``dataset/views``) and the
-class, room or split
-it serves, so each step is reproducible on its own. Never global seeding.
+class, room or split it serves, so each step is reproducible on its own. Never global
+seeding.
 """
 
 from __future__ import annotations
