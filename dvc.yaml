@@ -181,15 +181,20 @@ stages:
         - models/${item}
 
   evaluate:
-    cmd: python -m stages.evaluate --models-dir models --dataset data/dataset --out eval/classification
+    cmd: >-
+      python -m stages.evaluate --models-dir models --dataset data/dataset
+      --samples data/samples --out eval/classification
     deps:
       - models
       - data/dataset/test
+      - data/dataset/manifest.json
+      - data/samples
       - stages/_common.py
       - stages/evaluate.py
       - nbv/camera.py
       - nbv/checkpoint.py
       - nbv/config.py
+      - nbv/dataset.py
       - nbv/evaluate.py
       - nbv/inputs.py
       - nbv/io.py
@@ -203,8 +208,11 @@ stages:
     params:
       - base.seed
       - base.depth_max_m
+      - dataset.train_rooms
+      - dataset.cap_per_class
       - train.models
       - train.mlp_weights_path
+      - explore.rooms
       - evaluate
     outs:
       - eval/classification/table.md:
@@ -284,6 +292,27 @@ stages:
           cache: false
     metrics:
       - eval/exploration/metrics.json:
+          cache: false
+
+  compare:
+    cmd: >-
+      python -m stages.compare --classification eval/classification/metrics.json
+      --exploration eval/exploration/metrics.json --out eval/comparison
+    deps:
+      - eval/classification/metrics.json
+      - eval/exploration/metrics.json
+      - stages/_common.py
+      - stages/compare.py
+      - nbv/camera.py
+      - nbv/compare.py
+      - nbv/config.py
+      - nbv/io.py
+      - nbv/names.py
+    outs:
+      - eval/comparison/table.md:
+          cache: false
+    metrics:
+      - eval/comparison/metrics.json:
           cache: false
 
 # Training curves (dvc plots show) and best-epoch metrics (dvc metrics show) of the CNNs.

@@ -16,6 +16,7 @@ Ends with one line of JSON:
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -24,12 +25,14 @@ import time
 from pathlib import Path
 
 os.environ.setdefault("NUMBA_THREADING_LAYER", "omp")
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 
 import h5py  # noqa: E402
 import numpy as np  # noqa: E402
 
-from nbv.dataset import DatasetConfig, build_dataset  # noqa: E402
+from nbv.config import load_params  # noqa: E402
+from nbv.dataset import build_dataset  # noqa: E402
 from nbv.inputs import ShardDataset  # noqa: E402
 from nbv.samplefile import SAMPLES_FILE, write_samples  # noqa: E402
 from nbv.shards import SCHEMA, read_shard, write_shard  # noqa: E402
@@ -127,7 +130,8 @@ def main(argv=None) -> None:
         print(f"synthetic samples: {args.rooms} rooms x {args.views} views, {n_in} samples "
               f"({t_make:.1f} s){' with real depth' if args.renders else ''}")
         rooms = tuple(f"bench_{r:02d}" for r in range(args.rooms))
-        cfg = DatasetConfig(train_rooms=rooms, shard_size=4096, compression=args.compression)
+        cfg = dataclasses.replace(load_params(ROOT / "params.yaml").dataset, train_rooms=rooms,
+                                  shard_size=4096, compression=args.compression)
         t_write, manifest = timed(lambda: build_dataset(tmp / "samples", tmp / "dataset", cfg,
                                                         2020, 5.5))
         n_out = manifest["n_samples"]

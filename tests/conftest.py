@@ -20,6 +20,19 @@ MORSE = DATA / "morse_apartment.ply"
 CONFORMANCE = DATA / "views642.json"  # copy of the shared conformance table
 
 
+def params_section(name: str, **changes):
+    """Section ``name`` of the project's params.yaml, as its typed dataclass, with
+    ``changes`` applied (tests start from the defaults, which live in params.yaml only)."""
+    import typing
+
+    import yaml
+
+    from nbv.config import Params, from_dict
+
+    raw = {**yaml.safe_load((ROOT / "params.yaml").read_text())[name], **changes}
+    return from_dict(typing.get_type_hints(Params)[name], raw, name)
+
+
 @pytest.fixture(scope="session")
 def params():
     """The project's own params.yaml."""

@@ -132,15 +132,18 @@ def build_small_dataset(root: str | Path, rooms=("room_a", "room_b", "room_c"),
     """Synthetic samples for ``rooms + extra_rooms`` and a dataset of ``rooms`` only.
 
     Returns (samples_dir, out_dir = root/name, manifest). ``cfg_kwargs`` go to
-    DatasetConfig (default shard_size 100, so splits span several shards).
+    params.yaml's dataset section (shard_size 100, so splits span several shards).
     """
-    from nbv.dataset import DatasetConfig, build_dataset
+    from nbv.dataset import build_dataset
+
+    from .conftest import params_section
 
     root = Path(root)
     samples = root / "samples"
     if not samples.exists():
         write_samples_tree(samples, [*rooms, *extra_rooms])
-    cfg = DatasetConfig(train_rooms=tuple(rooms), **{"shard_size": 100, **cfg_kwargs})
+    cfg = params_section("dataset", **{"train_rooms": list(rooms), "shard_size": 100,
+                                       **cfg_kwargs})
     out = root / name
     manifest = build_dataset(samples, out, cfg, seed, 5.5, exclude_rooms=extra_rooms)
     return samples, out, manifest

@@ -18,10 +18,12 @@ LAYERS = {
     4: ["nbv.frames", "nbv.samplefile", "nbv.samples", "nbv.shards", "nbv.dataset",
         "nbv.inputs"],
     5: ["nbv.nets", "nbv.resnet", "nbv.checkpoint", "nbv.train", "nbv.evaluate"],
-    6: ["nbv.explore_room", "nbv.strategies", "nbv.explore", "nbv.explore_report"],
+    6: ["nbv.explore_room", "nbv.strategies", "nbv.explore", "nbv.explore_report",
+        "nbv.compare"],
     7: ["nbv.cli", "nbv.inspect_cmd", "nbv.viz"],
     8: ["stages", "stages._common", "stages.scenes", "stages.render", "stages.samples",
-        "stages.dataset", "stages.train", "stages.evaluate", "stages.explore"],
+        "stages.dataset", "stages.train", "stages.evaluate", "stages.explore",
+        "stages.compare"],
 }
 LAYER_OF = {m: k for k, ms in LAYERS.items() for m in ms}
 LEAVES = ["nbv.camera", "nbv.names", "nbv.io", "nbv.runner"]

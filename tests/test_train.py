@@ -245,7 +245,7 @@ def fake_params(**train_changes):
         base=types.SimpleNamespace(seed=2020, depth_max_m=5.5),
         train=config(**train_changes),
         evaluate=EvaluateConfig(batch_size=32, device="cpu", num_threads=1,
-                                max_test_samples=None))
+                                max_test_samples=None, unseen_rooms=None))
 
 
 def patch_stage(monkeypatch, module, params, seed=0):
