@@ -55,10 +55,10 @@ samples:
 
 dataset:                     # balanced, split HDF5 shards (docs/dataset-schema.md)
   train_rooms: [room_000, room_001, room_002]  # never an exploration room
-  split_by: view             # the unit no two splits share (README "Which figure to trust"):
-                             # view: all samples of a (room, view) in one split (3 rooms: too
-                             # few for room) | room: whole rooms (enough rooms, e.g. 33) |
-                             # sample: the paper's protocol, views shared across splits
+  split_by: view             # the unit no two splits share (README: "Table 1: which figure
+                             # to trust"). view: all samples of a (room, view) in one split
+                             # (3 rooms are too few for room) | room: whole rooms (enough
+                             # rooms, e.g. 33) | sample: the paper's, views shared by splits
   fractions: [0.70, 0.15, 0.15]  # train, val, test; sum to 1
   cap_per_class: null        # at most this many samples per class (paper: 100000); null = rarest
   shard_size: 4096           # samples per HDF5 shard
