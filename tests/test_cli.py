@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from nbv import cli
-from nbv.frames import FRAMES_FILE, read_frames, write_frames
+from nbv.frames import FRAMES_FILE, quantise_depth, read_frames, write_frames
 from nbv.render import render_views
 from nbv.room_volume import DOME_FILE, read_dome
 from nbv.samplefile import SAMPLES_FILE, read_samples
@@ -33,7 +33,9 @@ def data(params, small_camera, tmp_path_factory):
                 "--scene", str(root / "scenes" / "room_002"),
                 "--render", str(root / "renders" / "room_002"),
                 "--out", str(root / "samples" / "room_002")])
-    return dict(root=root, scene=scene, graph=g, depth=depth, camera=small_camera)
+    # what the render file holds (0.1 mm steps) is what the commands draw
+    return dict(root=root, scene=scene, graph=g, depth=quantise_depth(depth),
+                camera=small_camera)
 
 
 def capture(monkeypatch, name):

@@ -209,10 +209,10 @@ def _ran_stages(out: str) -> list[str]:
 
 def test_adding_a_room_runs_its_stages_and_the_whole_dataset_readers(project):
     """A room that is in ``rooms`` but not in ``dataset.train_rooms``: its own three
-    stages run, and so do the two stages that read whole folders (``dataset`` reads
-    data/samples, ``explore`` data/scenes, data/renders and data/samples), because
-    those folders changed. The dataset they write is the same (the new room is not a
-    training room), so no model is retrained and nothing is evaluated again."""
+    stages run, and so do the three stages that read whole folders (``dataset`` and
+    ``evaluate`` read data/samples, ``explore`` data/scenes, data/renders and
+    data/samples), because those folders changed. The dataset they write is the same
+    (the new room is not a training room), so no model is retrained."""
     p = yaml.safe_load((project / "params.yaml").read_text())
     p["scenes"]["procedural_rooms"]["room_009"] = {"seed": 9, "shape": "L"}
     p["rooms"].append("room_009")
@@ -220,10 +220,9 @@ def test_adding_a_room_runs_its_stages_and_the_whole_dataset_readers(project):
     assert _changed_stages(project) == ["render@room_009", "samples@room_009",
                                         "scenes_procedural@room_009"]
     out = _run(["dvc", "repro"], project)
-    assert _ran_stages(out) == ["dataset", "explore", "render@room_009", "samples@room_009",
-                                "scenes_procedural@room_009"]
+    assert _ran_stages(out) == ["dataset", "evaluate", "explore", "render@room_009",
+                                "samples@room_009", "scenes_procedural@room_009"]
     assert "Stage 'train@CNN2D' didn't change, skipping" in out
-    assert "Stage 'evaluate' didn't change, skipping" in out
     assert _changed_stages(project) == []
 
 

@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from nbv.frames import quantise_depth
 from nbv.oracle import label_from_gains
 from nbv.render import render_views
 from nbv.room_volume import observe_room
@@ -142,7 +143,8 @@ def staged(params, small_camera, tmp_path_factory):
     write_frames(root / "render" / FRAMES_FILE, depth, g, small_camera,
                  {"room": "room_002", "centre_m": scene.centre_m, "backend": "open3d"})
     assert params.samples.pixel_stride == 2  # the default this section tests
-    return dict(root=root, graph=g, depth=depth, scene=scene,
+    # the stage reads the render file's depth: in its 0.1 mm steps
+    return dict(root=root, graph=g, depth=quantise_depth(depth), scene=scene,
                 params=lambda **kw: dataclasses.replace(
                     params, samples=dataclasses.replace(params.samples, **kw)))
 
