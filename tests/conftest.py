@@ -20,6 +20,17 @@ MORSE = DATA / "morse_apartment.ply"
 CONFORMANCE = DATA / "views642.json"  # copy of the shared conformance table
 
 
+def write_params(tmp_path: Path, mutate) -> Path:
+    """A copy of the project's params.yaml in ``tmp_path``, after ``mutate(raw dict)``."""
+    import yaml
+
+    raw = yaml.safe_load((ROOT / "params.yaml").read_text())
+    mutate(raw)
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    return path
+
+
 def params_section(name: str, **changes):
     """Section ``name`` of the project's params.yaml, as its typed dataclass, with
     ``changes`` applied (tests start from the defaults, which live in params.yaml only)."""

@@ -15,7 +15,6 @@ import h5py
 import numpy as np
 import pytest
 import torch
-import yaml
 
 from nbv.checkpoint import CheckpointError, load_checkpoint
 from nbv.config import ConfigError, load_params
@@ -25,7 +24,7 @@ from nbv.scenes import SceneError, load_mesh_file, validate_centre
 from nbv.shards import ShardError, read_shard
 from nbv.views import make_view_graph
 
-from .conftest import ROOT, box_room
+from .conftest import box_room, write_params
 from .fixtures_samples import build_small_dataset, synthetic_depth, write_room_samples
 
 SWEEP = 120  # byte positions flipped per file
@@ -179,23 +178,15 @@ def test_bad_centre_names_the_mesh(centre, what):
     assert str(info.value).startswith("rooms/box.ply: ") and what in str(info.value)
 
 
-def _params(tmp_path, mutate):
-    raw = yaml.safe_load((ROOT / "params.yaml").read_text())
-    mutate(raw)
-    path = tmp_path / "params.yaml"
-    path.write_text(yaml.safe_dump(raw))
-    return path
-
-
 def test_bad_params_name_the_file_and_key(tmp_path):
-    path = _params(tmp_path, lambda r: r["render"].update(backend="blender"))
+    path = write_params(tmp_path, lambda r: r["render"].update(backend="blender"))
     with pytest.raises(ConfigError) as info:
         load_params(path)
     assert str(path) in str(info.value) and "render.backend: expected one of" in str(info.value)
 
 
 def test_unknown_strategy_names_the_file_and_key(tmp_path):
-    path = _params(tmp_path, lambda r: r["explore"].update(strategies=["Random", "Greedy"]))
+    path = write_params(tmp_path, lambda r: r["explore"].update(strategies=["Random", "Greedy"]))
     with pytest.raises(ConfigError) as info:
         load_params(path)
     assert str(path) in str(info.value)

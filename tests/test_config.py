@@ -3,19 +3,10 @@
 import dataclasses
 
 import pytest
-import yaml
 
 from nbv.config import ConfigError, load_params
 
-from .conftest import ROOT
-
-
-def _write(tmp_path, mutate):
-    raw = yaml.safe_load((ROOT / "params.yaml").read_text())
-    mutate(raw)
-    p = tmp_path / "params.yaml"
-    p.write_text(yaml.safe_dump(raw))
-    return p
+from .conftest import ROOT, write_params
 
 
 def test_project_params_load(params):
@@ -63,7 +54,7 @@ def test_project_params_load(params):
     (lambda r: r["dataset"].update(split_by="views"), "dataset.split_by: expected one of"),
 ])
 def test_bad_params_name_the_key(tmp_path, mutate, key):
-    path = _write(tmp_path, mutate)
+    path = write_params(tmp_path, mutate)
     with pytest.raises(ConfigError) as info:
         load_params(path)
     assert key in str(info.value)
@@ -74,9 +65,9 @@ def test_unseen_rooms_default_to_the_exploration_rooms(tmp_path):
     params = load_params(ROOT / "params.yaml")
     assert params.evaluate.unseen_rooms is None
     assert params.unseen_rooms == params.explore.rooms
-    path = _write(tmp_path, lambda r: r["evaluate"].update(unseen_rooms=["morse"]))
+    path = write_params(tmp_path, lambda r: r["evaluate"].update(unseen_rooms=["morse"]))
     assert load_params(path).unseen_rooms == ("morse",)
-    path = _write(tmp_path, lambda r: r["evaluate"].update(unseen_rooms=[]))
+    path = write_params(tmp_path, lambda r: r["evaluate"].update(unseen_rooms=[]))
     assert load_params(path).unseen_rooms == ()
 
 
