@@ -9,12 +9,12 @@ stages:
         - stages/_common.py
         - stages/scenes.py
         - nbv/camera.py
-        - nbv/config.py
+        - nbv/config_data.py
         - nbv/io.py
-        - nbv/names.py
         - nbv/procedural.py
         - nbv/render.py
         - nbv/runner.py
+        - nbv/scenefile.py
         - nbv/scenes.py
       params:
         - base.seed
@@ -36,12 +36,12 @@ stages:
         - stages/_common.py
         - stages/scenes.py
         - nbv/camera.py
-        - nbv/config.py
+        - nbv/config_data.py
         - nbv/io.py
-        - nbv/names.py
         - nbv/procedural.py
         - nbv/render.py
         - nbv/runner.py
+        - nbv/scenefile.py
         - nbv/scenes.py
       params:
         - base.sphere
@@ -61,14 +61,12 @@ stages:
         - stages/_common.py
         - stages/render.py
         - nbv/camera.py
-        - nbv/config.py
+        - nbv/config_data.py
         - nbv/frames.py
         - nbv/io.py
-        - nbv/names.py
-        - nbv/procedural.py
         - nbv/render.py
         - nbv/runner.py
-        - nbv/scenes.py
+        - nbv/scenefile.py
         - nbv/views.py
       params:
         - base.camera
@@ -91,18 +89,16 @@ stages:
         - stages/_common.py
         - stages/samples.py
         - nbv/camera.py
-        - nbv/config.py
+        - nbv/config_data.py
         - nbv/frames.py
         - nbv/io.py
         - nbv/names.py
         - nbv/oracle.py
-        - nbv/procedural.py
-        - nbv/render.py
         - nbv/room_volume.py
         - nbv/runner.py
         - nbv/samplefile.py
         - nbv/samples.py
-        - nbv/scenes.py
+        - nbv/scenefile.py
         - nbv/utility.py
         - nbv/views.py
         - nbv/volume.py
@@ -123,6 +119,7 @@ stages:
       - stages/dataset.py
       - nbv/camera.py
       - nbv/config.py
+      - nbv/config_data.py
       - nbv/dataset.py
       - nbv/io.py
       - nbv/names.py
@@ -153,6 +150,7 @@ stages:
         - nbv/camera.py
         - nbv/checkpoint.py
         - nbv/config.py
+        - nbv/config_data.py
         - nbv/inputs.py
         - nbv/io.py
         - nbv/names.py
@@ -194,6 +192,7 @@ stages:
       - nbv/camera.py
       - nbv/checkpoint.py
       - nbv/config.py
+      - nbv/config_data.py
       - nbv/dataset.py
       - nbv/evaluate.py
       - nbv/inputs.py
@@ -236,6 +235,7 @@ stages:
       - nbv/camera.py
       - nbv/checkpoint.py
       - nbv/config.py
+      - nbv/config_data.py
       - nbv/explore.py
       - nbv/explore_report.py
       - nbv/explore_room.py
@@ -245,14 +245,12 @@ stages:
       - nbv/names.py
       - nbv/nets.py
       - nbv/oracle.py
-      - nbv/procedural.py
-      - nbv/render.py
       - nbv/resnet.py
       - nbv/room_volume.py
       - nbv/runner.py
       - nbv/samplefile.py
       - nbv/samples.py
-      - nbv/scenes.py
+      - nbv/scenefile.py
       - nbv/shards.py
       - nbv/strategies.py
       - nbv/utility.py
@@ -305,9 +303,8 @@ stages:
       - stages/compare.py
       - nbv/camera.py
       - nbv/compare.py
-      - nbv/config.py
+      - nbv/config_data.py
       - nbv/io.py
-      - nbv/names.py
     outs:
       - eval/comparison/table.md:
           cache: false

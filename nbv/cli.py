@@ -21,7 +21,7 @@ DEFAULT_SHOW_VIEWS = (32, 43, 140, 144, 45, 12, 18, 23)
 
 def show_room(args) -> Path:
     from .frames import FRAMES_FILE, read_frames
-    from .scenes import read_scene
+    from .scenefile import read_scene
     from .viz import room_overview_png
 
     scene = read_scene(Path(args.scenes) / args.room)

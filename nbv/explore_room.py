@@ -14,7 +14,7 @@ from .camera import Camera
 from .frames import FRAMES_FILE, read_frames
 from .room_volume import DOME_FILE, read_dome, room_volume
 from .samples import view_inputs
-from .scenes import read_scene
+from .scenefile import read_scene
 from .views import ViewGraph
 from .volume import FrameObservations, Grid, dome_surface
 
@@ -33,7 +33,7 @@ class ExploreRoom:
     Attributes:
         name: room name.
         graph: ``nbv.views.ViewGraph`` of the capture sphere (moves).
-        camera: ``nbv.config.Camera`` of the depth frames.
+        camera: ``nbv.camera.Camera`` of the depth frames.
         obs: per-frame observations (free / occupied voxel lists) on the room's grid.
         dome: sorted int64 flat indices of the dome surface (100% coverage).
         depth_input, scaled_depth_input: (V, 64, 64) float32 metres, each view's network

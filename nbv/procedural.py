@@ -41,7 +41,7 @@ import trimesh
 from shapely.geometry import Point, Polygon
 from shapely.ops import nearest_points
 
-from nbv.config import Procedural
+from nbv.config_data import Procedural
 
 FURNITURE_KINDS: tuple[str, ...] = (
     "table", "desk", "chair", "bed", "shelf", "sofa", "armchair", "cabinet",

@@ -17,28 +17,24 @@ first in grid order).
 
 from __future__ import annotations
 
-import json
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import trimesh
 
 from . import __version__
-from .config import Base, Params, ProceduralRoom
-from .io import atomic_path, sha256_file, write_json
-
-SCENE_MESH = "mesh.ply"
-SCENE_META = "scene.json"
-
-_UP_ROTATIONS = {
-    "z": np.eye(3),
-    "-z": np.diag([1.0, -1.0, -1.0]),
-    "y": np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]]),   # +y -> +z
-    "-y": np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]]),  # -y -> +z
-    "x": np.array([[0, 0, -1.0], [0, 1.0, 0], [1.0, 0, 0]]),   # +x -> +z
-    "-x": np.array([[0, 0, 1.0], [0, 1.0, 0], [-1.0, 0, 0]]),  # -x -> +z
-}
+from .config_data import Base, DataParams, ProceduralRoom
+from .io import sha256_file
+from .scenefile import (  # noqa: F401  (re-exported: the scene file's names)
+    SCENE_MESH,
+    SCENE_META,
+    Scene,
+    SceneError,
+    check_mesh_arrays,
+    load_mesh_file,
+    read_scene,
+    write_scene,
+)
 
 # Thresholds of the automatic centre choice and the "inside geometry" test.
 _GRID_STEP_M = 0.10
@@ -52,77 +48,11 @@ _MIN_HORIZONTAL_HIT_FRACTION = 0.6
 _MAX_BACKFACE_FRACTION = 0.5
 
 
-class SceneError(ValueError):
-    """A scene cannot be built: the message names the file or parameter."""
-
-
-@dataclass(frozen=True)
-class Scene:
-    """A room ready to render.
-
-    Attributes:
-        name: room name (the key in ``params.yaml`` scenes.rooms).
-        mesh: triangle mesh, world metres, z up.
-        centre_m: (3,) float64 capture centre, world metres.
-        provenance: JSON-serialisable description (source, seed or file hash, ...).
-    """
-
-    name: str
-    mesh: trimesh.Trimesh
-    centre_m: np.ndarray
-    provenance: dict = field(default_factory=dict)
-
-    @property
-    def bounds_m(self) -> np.ndarray:
-        """(2, 3) float64 mesh bounds, world metres."""
-        return np.asarray(self.mesh.bounds, dtype=np.float64)
-
-
 def min_capture_clearance_m(base: Base, free_margin_m: float) -> float:
     """Smallest free distance around the capture centre: the sphere radius, the free
     margin of docs/method.md section 5 (``samples.free_margin_m``) and the sensor's near
     limit."""
     return base.sphere.radius_m + free_margin_m + base.depth_min_m
-
-
-# --------------------------------------------------------------------------- #
-# Mesh files
-# --------------------------------------------------------------------------- #
-def load_mesh_file(path: str | Path, up_axis: str = "z", unit_scale: float = 1.0) -> trimesh.Trimesh:
-    """Load any mesh trimesh reads (PLY, OBJ, GLB/glTF, STL, OFF) into the world frame.
-
-    A multi-part file (a GLB scene) is flattened into one mesh with its node
-    transforms applied. Raises SceneError naming the file when it is missing,
-    unreadable, empty or has non-finite vertices.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise SceneError(f"{path}: mesh file not found")
-    try:
-        loaded = trimesh.load(str(path), force="mesh", process=False)
-    except Exception as exc:  # trimesh raises many types for bad files
-        raise SceneError(f"{path}: cannot read mesh ({type(exc).__name__}: {exc})") from None
-    if not isinstance(loaded, trimesh.Trimesh):
-        raise SceneError(f"{path}: no triangle mesh in file (got {type(loaded).__name__})")
-    vertices = np.asarray(loaded.vertices, dtype=np.float64)
-    faces = np.asarray(loaded.faces, dtype=np.int64)
-    check_mesh_arrays(vertices, faces, str(path))
-    if up_axis not in _UP_ROTATIONS:
-        raise SceneError(f"up_axis: expected one of {list(_UP_ROTATIONS)}, got {up_axis!r}")
-    vertices = (vertices @ _UP_ROTATIONS[up_axis].T) * float(unit_scale)
-    return trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
-
-
-def check_mesh_arrays(vertices: np.ndarray, faces: np.ndarray, where: str) -> None:
-    """Raise SceneError (naming ``where``) for an empty or non-finite mesh."""
-    if len(faces) == 0 or len(vertices) == 0:
-        raise SceneError(f"{where}: mesh is empty ({len(vertices)} vertices, {len(faces)} faces)")
-    bad = ~np.isfinite(vertices).all(axis=1)
-    if bad.any():
-        raise SceneError(f"{where}: {int(bad.sum())} vertices are not finite "
-                         f"(first at index {int(np.flatnonzero(bad)[0])})")
-    if faces.min() < 0 or faces.max() >= len(vertices):
-        raise SceneError(f"{where}: faces index vertices outside 0..{len(vertices) - 1}")
 
 
 # --------------------------------------------------------------------------- #
@@ -244,7 +174,7 @@ def procedural_seed(base_seed: int, room_seed: int) -> list[int]:
     return [int(base_seed), int(room_seed)]
 
 
-def build_scene(name: str, params: Params, root: str | Path = ".") -> Scene:
+def build_scene(name: str, params: DataParams, root: str | Path = ".") -> Scene:
     """Build room ``name`` of ``params.yaml`` (procedural or from a mesh file).
 
     Args:
@@ -294,28 +224,3 @@ def build_scene(name: str, params: Params, root: str | Path = ".") -> Scene:
     })
     return Scene(name=name, mesh=mesh, centre_m=np.asarray(centre, dtype=np.float64),
                  provenance=prov)
-
-
-def write_scene(scene: Scene, out_dir: str | Path) -> None:
-    """Write ``mesh.ply`` (binary PLY, world metres) and ``scene.json`` into ``out_dir``."""
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    with atomic_path(out_dir / SCENE_MESH) as tmp:
-        scene.mesh.export(str(tmp), file_type="ply")
-    write_json(out_dir / SCENE_META, scene.provenance)
-
-
-def read_scene(scene_dir: str | Path) -> Scene:
-    """Read a scene folder written by ``write_scene``."""
-    scene_dir = Path(scene_dir)
-    meta_path = scene_dir / SCENE_META
-    if not meta_path.is_file():
-        raise SceneError(f"{meta_path}: scene metadata not found (run the scenes stage)")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise SceneError(f"{meta_path}: not valid JSON ({exc})") from None
-    mesh = load_mesh_file(scene_dir / SCENE_MESH)
-    return Scene(name=meta["room"], mesh=mesh,
-                 centre_m=np.asarray(meta["centre_m"], dtype=np.float64), provenance=meta)
-

@@ -6,28 +6,32 @@ import argparse
 import contextlib
 import os
 import sys
-from typing import Iterator
+from typing import Any, Callable, Iterator
 
 os.environ.setdefault("NUMBA_THREADING_LAYER", "omp")
 
-from nbv.config import ConfigError, Params, load_params  # noqa: E402
+from nbv.config_data import ConfigError  # noqa: E402
 
 
-def stage_args(description: str, argv=None, load: bool = True,
-               **options: str) -> tuple[argparse.Namespace, Params | None]:
+def stage_args(description: str, argv=None, load: Callable[[str], Any] | None = None,
+               **options: str) -> tuple[argparse.Namespace, Any]:
     """Parse ``--params`` (default params.yaml) and one required ``--<name>`` option per
     keyword (``out="output folder"``: ``--out``, its help text), then load the
-    parameters (unless ``load`` is False: a stage that reads none), exiting with the
-    error (naming the key) when they are invalid."""
+    parameters with ``load`` (``nbv.config_data.load_data_params`` for the data stages,
+    ``nbv.config.load_params`` for the others; None: a stage that reads none), exiting
+    with the error (naming the key) when they are invalid.
+
+    The stage passes its loader so that its import closure (its DVC deps) holds only
+    the configuration code it reads."""
     p = argparse.ArgumentParser(description=description)
     p.add_argument("--params", default="params.yaml", help="parameter file (default: params.yaml)")
     for name, help_text in options.items():
         p.add_argument("--" + name.replace("_", "-"), required=True, help=help_text)
     args = p.parse_args(argv)
-    if not load:
+    if load is None:
         return args, None
     try:
-        return args, load_params(args.params)
+        return args, load(args.params)
     except ConfigError as exc:
         sys.exit(f"error: {exc}")
 

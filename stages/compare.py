@@ -22,7 +22,7 @@ def _read(path: str) -> dict:
 
 
 def main(argv=None) -> None:
-    args, _ = stage_args(__doc__, argv, load=False,
+    args, _ = stage_args(__doc__, argv,
                          classification="the evaluate stage's metrics.json",
                          exploration="the explore stage's metrics.json",
                          out="output folder")

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 
-from nbv.config import ConfigError
+from nbv.config import ConfigError, load_params
 from nbv.dataset import DatasetError, build_dataset
 from nbv.io import atomic_dir, write_json
 from nbv.names import DIRECTIONS
@@ -19,7 +19,7 @@ from stages._common import exit_on, stage_args
 
 
 def main(argv=None) -> None:
-    args, params = stage_args(__doc__, argv,
+    args, params = stage_args(__doc__, argv, load_params,
                               samples="folder of the per-room samples folders",
                               out="output folder of the dataset",
                               manifest="manifest JSON (DVC metrics)")

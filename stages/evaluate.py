@@ -11,7 +11,7 @@ import json
 from pathlib import Path
 
 from nbv.checkpoint import CheckpointError, ModelSkipped, load_trained, model_seed, resolve_device
-from nbv.config import ConfigError
+from nbv.config import ConfigError, load_params
 from nbv.dataset import MANIFEST_FILE, DatasetError
 from nbv.evaluate import UnseenSamples, confusion_png, evaluate_model, markdown_table
 from nbv.inputs import open_split
@@ -56,7 +56,7 @@ def _notes(protocol: dict, unseen: UnseenSamples | None, rooms) -> list[str]:
 
 
 def main(argv=None) -> None:
-    args, params = stage_args(__doc__, argv,
+    args, params = stage_args(__doc__, argv, load_params,
                               models_dir="folder of the trained models",
                               dataset="dataset folder with test/ shards",
                               samples="folder of the per-room samples folders",

@@ -8,19 +8,19 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from nbv.config import ConfigError
+from nbv.config import ConfigError, load_params
 from nbv.explore import run_room, summarise, trajectories
 from nbv.explore_report import write_report
 from nbv.explore_room import ExploreError, load_room
 from nbv.frames import FramesError
 from nbv.io import atomic_dir
-from nbv.scenes import SceneError
+from nbv.scenefile import SceneError
 from nbv.volume import VolumeError
 from stages._common import exit_on, stage_args
 
 
 def main(argv=None) -> None:
-    args, params = stage_args(__doc__, argv,
+    args, params = stage_args(__doc__, argv, load_params,
                               scenes="folder of the scene folders (<room>/)",
                               renders="folder of the render folders (<room>/)",
                               samples="folder of the samples folders (<room>/)",

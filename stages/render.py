@@ -4,17 +4,17 @@ from __future__ import annotations
 
 import time
 
-from nbv.config import section_hash
+from nbv.config_data import load_data_params, section_hash
 from nbv.frames import FRAMES_FILE, write_frames
 from nbv.io import atomic_dir
 from nbv.render import render_views
-from nbv.scenes import SceneError, read_scene
+from nbv.scenefile import SceneError, read_scene
 from nbv.views import make_view_graph
 from stages._common import exit_on, stage_args
 
 
 def main(argv=None) -> None:
-    args, params = stage_args(__doc__, argv,
+    args, params = stage_args(__doc__, argv, load_data_params,
                               room="room name in params.yaml",
                               scene="the room's scene folder",
                               out="output folder of the room's frames")

@@ -4,19 +4,19 @@ from __future__ import annotations
 
 import time
 
-from nbv.config import section_hash
+from nbv.config_data import load_data_params, section_hash
 from nbv.frames import FRAMES_FILE, FramesError, read_frames
 from nbv.io import atomic_dir, write_json
 from nbv.room_volume import DOME_FILE, room_volume, write_dome
 from nbv.samplefile import SAMPLES_FILE, write_samples
 from nbv.samples import build_room_samples, summarise
-from nbv.scenes import SceneError, read_scene
+from nbv.scenefile import SceneError, read_scene
 from nbv.volume import VolumeError
 from stages._common import exit_on, stage_args
 
 
 def main(argv=None) -> None:
-    args, params = stage_args(__doc__, argv,
+    args, params = stage_args(__doc__, argv, load_data_params,
                               room="room name in params.yaml",
                               scene="the room's scene folder",
                               render="the room's render folder",

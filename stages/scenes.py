@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+from nbv.config_data import load_data_params
 from nbv.io import atomic_dir
 from nbv.scenes import SceneError, build_scene, write_scene
 from stages._common import exit_on, stage_args
 
 
 def main(argv=None) -> None:
-    args, params = stage_args(__doc__, argv,
+    args, params = stage_args(__doc__, argv, load_data_params,
                               room="room name in params.yaml",
                               out="output folder of the room's scene")
     with exit_on(SceneError):

@@ -10,6 +10,7 @@ from __future__ import annotations
 import sys
 
 from nbv.checkpoint import model_seed
+from nbv.config import load_params
 from nbv.inputs import open_split
 from nbv.io import atomic_dir
 from nbv.names import MLP_MODELS
@@ -19,7 +20,7 @@ from stages._common import exit_on, stage_args
 
 
 def main(argv=None) -> None:
-    args, params = stage_args(__doc__, argv,
+    args, params = stage_args(__doc__, argv, load_params,
                               model="model name (one of train.models)",
                               dataset="dataset folder with train/ and val/ shards",
                               out="output folder of the model")

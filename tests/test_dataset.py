@@ -335,7 +335,7 @@ def test_stage_writes_dataset_and_manifest(tmp_path, monkeypatch, built):
     cfg = params_section("dataset", train_rooms=list(ROOMS), shard_size=200)
     params = SimpleNamespace(dataset=cfg, base=SimpleNamespace(seed=2020, depth_max_m=5.5),
                              explore=SimpleNamespace(rooms=("room_x",)))
-    monkeypatch.setattr("stages._common.load_params", lambda path: params)
+    monkeypatch.setattr("stages.dataset.load_params", lambda path: params)
     stage.main(["--samples", str(samples), "--out", str(tmp_path / "ds"),
                 "--manifest", str(tmp_path / "metrics" / "dataset.json")])
     manifest = json.loads((tmp_path / "metrics" / "dataset.json").read_text())

@@ -236,7 +236,7 @@ def test_stages_on_real_shards(tmp_path, monkeypatch):
     params = _stage_params(unseen_rooms=["room_x"], train_rooms=["room_a", "room_b", "room_c"],
                            epochs=1, models=["CNN5D"], max_train_samples=64)
     for stage in (train_stage, evaluate_stage):
-        monkeypatch.setattr("stages._common.load_params", lambda path: params)
+        monkeypatch.setattr(stage, "load_params", lambda path: params)
     train_stage.main(["--model", "CNN5D", "--dataset", str(dataset),
                       "--out", str(tmp_path / "models" / "CNN5D")])
     out = tmp_path / "eval"

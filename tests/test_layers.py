@@ -12,8 +12,8 @@ from .importgraph import closure, cycles, graph, runs_code, stage_entry
 # docs/architecture.md: a module may import modules of its own layer or below.
 LAYERS = {
     0: ["nbv", "nbv.camera", "nbv.names", "nbv.io", "nbv.runner"],
-    1: ["nbv.config"],
-    2: ["nbv.views", "nbv.scenes", "nbv.procedural", "nbv.render"],
+    1: ["nbv.config_data", "nbv.config"],
+    2: ["nbv.views", "nbv.scenefile", "nbv.scenes", "nbv.procedural", "nbv.render"],
     3: ["nbv.volume", "nbv.utility", "nbv.oracle", "nbv.room_volume"],
     4: ["nbv.frames", "nbv.samplefile", "nbv.samples", "nbv.shards", "nbv.dataset",
         "nbv.inputs"],
@@ -55,7 +55,15 @@ def test_leaves_and_config_import_nothing_of_ours_beyond_the_leaves(project):
     _, g = project
     for m in LEAVES:
         assert g[m] - {"nbv"} == set(), m
-    assert g["nbv.config"] - {"nbv"} <= {"nbv.camera", "nbv.names"}
+    assert g["nbv.config_data"] - {"nbv"} <= {"nbv.camera"}
+    assert g["nbv.config"] - {"nbv"} <= {"nbv.config_data", "nbv.camera", "nbv.names"}
+
+
+def test_data_stages_do_not_run_the_learning_configuration(project):
+    """A new train or explore parameter (nbv/config.py) must not rerun render or samples."""
+    _, g = project
+    for stage in ("stages.scenes", "stages.render", "stages.samples"):
+        assert "nbv.config" not in closure(g, stage), stage
 
 
 def test_the_layers_are_documented():

@@ -153,7 +153,7 @@ def run_samples_stage(staged, monkeypatch, name: str, **samples_changes):
     import stages.samples as stage
     from nbv.samplefile import SAMPLES_FILE, read_samples
 
-    monkeypatch.setattr("stages._common.load_params",
+    monkeypatch.setattr("stages.samples.load_data_params",
                         lambda path: staged["params"](**samples_changes))
     out = staged["root"] / name
     stage.main(["--room", "room_002", "--scene", str(staged["root"] / "scene"),

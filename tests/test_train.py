@@ -249,7 +249,7 @@ def fake_params(**train_changes):
 
 
 def patch_stage(monkeypatch, module, params, seed=0):
-    monkeypatch.setattr("stages._common.load_params", lambda path: params)
+    monkeypatch.setattr(module, "load_params", lambda path: params)
     monkeypatch.setattr(module, "open_split", lambda dataset, split, model, depth_max_m:
                         quadrant_data(24, 1 if model == "CNNDepth" else 2,
                                       seed + ("train", "val", "test").index(split)))
