@@ -19,7 +19,7 @@ base:
   voxel_size_m: 0.05
 
 # The rooms the pipeline renders and samples, in order; each is defined below.
-rooms: [room_000, room_001, room_002, room_003, morse]
+rooms: [room_000, room_001, room_002, room_003, room_004, room_005, morse]
 
 scenes:
   procedural:                # generator settings shared by the procedural rooms
@@ -33,6 +33,8 @@ scenes:
     room_001: {seed: 1, shape: L}
     room_002: {seed: 2, shape: auto}
     room_003: {seed: 3, shape: auto}
+    room_004: {seed: 4, shape: auto}
+    room_005: {seed: 5, shape: auto}
   mesh_rooms:                # name: {path, up_axis, unit_scale, centre_m (null = automatic)}
     morse: {path: tests/data/morse_apartment.ply, up_axis: z, unit_scale: 1.0, centre_m: null}
 
@@ -88,7 +90,7 @@ evaluate:
   unseen_rooms: null         # also scored, never in the dataset; null = explore.rooms, [] = none
 
 explore:                     # the exploration benchmark (docs/exploration.md)
-  rooms: [room_003, morse]   # held out for the exploration benchmark, never trained on
+  rooms: [room_003, room_004, room_005, morse]  # held out, never trained on: 4 rooms x 5 starts
   starts: [32, 43, 140, 144, 45]  # start views: horizontal, about 72 degrees apart
   steps: 150                 # moves per run (151 coverage values: start view + each move)
   strategies: [Random, BaseGain, BaseGainRec, Count, OracleDepth, OracleDepth2, OracleDepth3,
