@@ -175,6 +175,8 @@ stages:
         - train.max_val_samples
         - train.mlp_weights_path
         - train.mlp_input_size
+        - train.target
+        - train.soft_temperature
       outs:
         - models/${item}
 

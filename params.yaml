@@ -81,6 +81,9 @@ train:
   max_val_samples: 1500      # seeded random subset of the val split; null = all
   mlp_weights_path: null     # resnet101 ImageNet state dict (.pth) | imagenet (download) | null = skip MLPs
   mlp_input_size: 64         # side each channel is resized to before ResNet-101 (64 = as the paper)
+  target: hard               # hard: the OracleDepth2 label (the paper) | soft: a distribution
+                             # from the four gains, softmax(gain / (soft_temperature * best gain))
+  soft_temperature: 0.25     # soft target only: small = close to the label, large = uniform
 
 evaluate:
   batch_size: 256

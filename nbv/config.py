@@ -106,6 +106,13 @@ class Train:
     mlp_input_size: int
     """Side each 64 x 64 channel is resized to (bilinear) before ResNet-101: 64 = not
     resized (the paper resizes every input to 64 x 64), 224 = ImageNet's resolution."""
+    target: Literal["hard", "soft"]
+    """What the cross-entropy is taken against: ``hard`` = the OracleDepth2 label (the
+    paper), ``soft`` = a distribution over the four directions derived from the gains
+    (``nbv.train.soft_targets``)."""
+    soft_temperature: float
+    """Temperature of the soft target: softmax of gain / (temperature * best gain) over
+    the directions that exist; small = close to the label, large = close to uniform."""
 
     def validate(self, key: str) -> None:
         if not self.models:
@@ -134,6 +141,8 @@ class Train:
             v = getattr(self, name)
             if v is not None and v < 2:
                 raise ConfigError(f"{key}.{name}: must be null or >= 2, got {v}")
+        if not self.soft_temperature > 0:
+            raise ConfigError(f"{key}.soft_temperature: must be > 0, got {self.soft_temperature}")
         if self.mlp_input_size < 32:
             raise ConfigError(f"{key}.mlp_input_size: must be >= 32 (ResNet-101 downsamples "
                               f"32 times), got {self.mlp_input_size}")

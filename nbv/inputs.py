@@ -97,7 +97,8 @@ class Data(Protocol):
     ``batch(indices)`` takes a 1-D int64 array of sample indices (any order, no
     repeats) and returns ``(inputs, labels)``, numpy arrays or CPU tensors:
     (len, C, 64, 64) float32 and (len,) integer labels 0..3 (up, down, left, right).
-    ``ShardDataset`` is one.
+    ``ShardDataset`` is one. Training with soft targets (``train.target: soft``) also
+    reads ``gains``: (N, 4) OracleDepth2 gains, -1 = no move that way.
     """
 
     n_channels: int
@@ -108,14 +109,19 @@ class Data(Protocol):
 
 
 class ArrayData:
-    """In-memory :class:`Data` over arrays: inputs (N, C, ...) float32, labels (N,)."""
+    """In-memory :class:`Data` over arrays: inputs (N, C, ...) float32, labels (N,),
+    optionally the (N, 4) OracleDepth2 gains (what a soft target is made of)."""
 
-    def __init__(self, inputs: np.ndarray, labels: np.ndarray):
+    def __init__(self, inputs: np.ndarray, labels: np.ndarray, gains: np.ndarray | None = None):
         inputs, labels = np.asarray(inputs), np.asarray(labels)
         assert inputs.ndim >= 2 and labels.shape == (len(inputs),), (inputs.shape, labels.shape)
         self.inputs = inputs.astype(np.float32, copy=False)
         self.labels = labels.astype(np.int64, copy=False)
         self.n_channels = int(inputs.shape[1])
+        if gains is not None:
+            gains = np.asarray(gains)
+            assert gains.shape == (len(labels), 4), gains.shape
+        self.gains = gains
 
     def __len__(self) -> int:
         return len(self.labels)
@@ -214,6 +220,11 @@ class ShardDataset:
 
     def __len__(self) -> int:
         return len(self.labels)
+
+    @property
+    def gains(self) -> np.ndarray:
+        """(N, 4) int32 OracleDepth2 gains of the samples (-1 = no move that way)."""
+        return self.provenance["gains"]
 
     def class_counts(self) -> np.ndarray:
         """(4,) int64 samples per class (up, down, left, right)."""

@@ -13,6 +13,15 @@ file              content
                   (``dvc metrics``)
 ================  ============================================================
 
+Targets (``train.target``): ``hard`` is the paper's cross-entropy against the
+OracleDepth2 label; ``soft`` is the cross-entropy against ``soft_targets`` of the
+sample's four gains, which keeps how much better the best direction is than the
+others. Either way the best epoch is the one of best validation *accuracy* (argmax
+against the label); the losses in ``history.csv`` are the trained objective's. A
+hard-target checkpoint records the ``train`` section without ``target`` and
+``soft_temperature``, so it is the same file, byte for byte, as before the option
+existed; a soft-target one records both (and ``metrics.json`` says so).
+
 No file holds a time: on the CPU the files are a function of the data, the
 parameters and the seed (the same bytes in every run). ``train_model`` returns the
 timings (``TIMING_KEYS``) with the metrics, for the caller to print.
@@ -29,6 +38,7 @@ seed, data and thread count give identical weights.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import time
 from pathlib import Path
@@ -52,24 +62,85 @@ HISTORY_COLUMNS = ("epoch", "train_loss", "train_acc", "val_loss", "val_acc")
 TIMING_KEYS = ("seconds", "train_samples_per_s")  # returned by train_model, never written
 
 
+SOFT_KEYS = ("target", "soft_temperature")  # recorded in a checkpoint only for soft targets
+
+
+# --------------------------------------------------------------------------- #
+# Targets
+# --------------------------------------------------------------------------- #
+def soft_targets(gains: np.ndarray, temperature: float) -> np.ndarray:
+    """(N, 4) float32 soft targets of (N, 4) OracleDepth2 gains (-1 = no move).
+
+    p_m = exp(g_m / (T * g_max)) / sum over existing directions k of exp(g_k / (T * g_max)),
+    with g_max the sample's best gain and T = ``temperature``; p_m = 0 where no move
+    exists. Dividing by the best gain makes the target independent of the room's scale
+    (a 10-voxel and a 10,000-voxel view with the same ratios get the same target); as
+    T -> 0 it becomes the label (ties share it), as T grows it becomes uniform over the
+    existing moves. A sample whose gains are all 0 (the dataset drops them) gets the
+    uniform distribution over its moves.
+    """
+    g = np.asarray(gains, dtype=np.float64)
+    assert g.ndim == 2 and g.shape[1] == 4, g.shape
+    exists = g >= 0
+    if not exists.any(axis=1).all():
+        i = int(np.flatnonzero(~exists.any(axis=1))[0])
+        raise ValueError(f"sample {i}: no direction has a move (gains {g[i].tolist()})")
+    best = np.where(exists, g, 0.0).max(axis=1, keepdims=True)
+    z = np.where(exists, g / (float(temperature) * np.where(best > 0, best, 1.0)), -np.inf)
+    p = np.exp(z - z.max(axis=1, keepdims=True))
+    return (p / p.sum(axis=1, keepdims=True)).astype(np.float32)
+
+
+def target_loss(logits: torch.Tensor, labels: torch.Tensor,
+                soft: torch.Tensor | None = None) -> torch.Tensor:
+    """Mean cross-entropy of ``logits`` (B, 4) against the labels (B,), or against the
+    soft targets (B, 4) when given: -sum_m p_m log softmax(logits)_m."""
+    return F.cross_entropy(logits, labels if soft is None else soft)
+
+
+def _soft_of(data: Data, cfg: TrainConfig, split: str) -> np.ndarray | None:
+    """The soft targets of every sample of ``data`` (None for hard targets)."""
+    if cfg.target == "hard":
+        return None
+    gains = getattr(data, "gains", None)
+    if gains is None:
+        raise ValueError(f"train.target: soft needs the samples' gains; the {split} data "
+                         "has none")
+    return soft_targets(gains, cfg.soft_temperature)
+
+
+def train_record(cfg: TrainConfig) -> dict:
+    """The ``train`` section as a checkpoint records it (module docstring: without the
+    soft-target keys when the target is hard)."""
+    record = dataclasses.asdict(cfg)
+    if cfg.target == "hard":
+        for k in SOFT_KEYS:
+            record.pop(k)
+    return record
+
+
 # --------------------------------------------------------------------------- #
 # Training
 # --------------------------------------------------------------------------- #
 def run_epoch(net: nn.Module, data: Data, order: np.ndarray, batch_size: int,
               device: torch.device, optimizer: torch.optim.Optimizer | None = None,
-              progress: bool = False, desc: str = "") -> tuple[float, float]:
+              progress: bool = False, desc: str = "",
+              targets: np.ndarray | None = None) -> tuple[float, float]:
     """One pass over ``data[order]`` in batches: training when ``optimizer`` is given
     (a trailing batch of one sample is dropped: batch norm needs two), else evaluation.
-    Returns (mean cross-entropy loss, accuracy)."""
+    ``targets`` (len(data), 4): soft targets, indexed like ``data`` (None: the labels).
+    Returns (mean cross-entropy loss, accuracy against the labels)."""
     train = optimizer is not None
     net.train(train)
     total, correct, n = 0.0, 0, 0
     with torch.enable_grad() if train else torch.inference_mode():
-        for x, y in batches(data, order, batch_size, device, progress, desc):
+        for b, (x, y) in enumerate(batches(data, order, batch_size, device, progress, desc)):
             if train and len(y) < 2:
                 continue
             logits = net(x)
-            loss = F.cross_entropy(logits, y)
+            soft = None if targets is None else torch.from_numpy(
+                targets[order[b * batch_size:(b + 1) * batch_size]]).to(device)
+            loss = target_loss(logits, y, soft)
             if train:
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
@@ -133,6 +204,7 @@ def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainCon
     batch_size = cfg.batch_size_for(model_name)
     train_idx = subset(len(train_data), cfg.max_train_samples, np.random.default_rng([seed, 1]))
     val_idx = subset(len(val_data), cfg.max_val_samples, np.random.default_rng([seed, 2]))
+    train_soft, val_soft = _soft_of(train_data, cfg, "train"), _soft_of(val_data, cfg, "val")
     shuffle = np.random.default_rng([seed, 3])
     cuda = [device.index or 0] if device.type == "cuda" else []
     t_start = time.perf_counter()
@@ -144,6 +216,8 @@ def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainCon
                                    progress, f"{model_name} features (train)")
             val_data = _features(model.features, val_data, val_idx, batch_size, device,
                                  progress, f"{model_name} features (val)")
+            if train_soft is not None:
+                train_soft, val_soft = train_soft[train_idx], val_soft[val_idx]
             train_idx, val_idx = np.arange(len(train_data)), np.arange(len(val_data))
             net = model.head
         else:
@@ -156,10 +230,11 @@ def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainCon
             t0 = time.perf_counter()
             tag = f"{model_name} {epoch}/{cfg.epochs}"
             tr_loss, tr_acc = run_epoch(net, train_data, shuffle.permutation(train_idx),
-                                        batch_size, device, optimizer, progress, f"{tag} train")
+                                        batch_size, device, optimizer, progress, f"{tag} train",
+                                        train_soft)
             t_train += time.perf_counter() - t0
             va_loss, va_acc = run_epoch(net, val_data, val_idx, batch_size, device, None,
-                                        progress, f"{tag} val")
+                                        progress, f"{tag} val", val_soft)
             row = {"epoch": epoch, "train_loss": tr_loss, "train_acc": tr_acc,
                    "val_loss": va_loss, "val_acc": va_acc}
             history.append(row)
@@ -167,8 +242,9 @@ def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainCon
             improved = best is None or va_acc > best["val_acc"]
             if improved:
                 best = row
-                save_checkpoint(out_dir / CHECKPOINT_FILE, model_name, model, net, cfg, seed,
-                                 epoch, row, len(train_idx), len(val_idx))
+                save_checkpoint(out_dir / CHECKPOINT_FILE, model_name, model, net,
+                                train_record(cfg), seed, epoch, row, len(train_idx),
+                                len(val_idx))
             if progress:
                 print(f"{tag}: train loss {tr_loss:.4f} acc {tr_acc:.3f} | val loss "
                       f"{va_loss:.4f} acc {va_acc:.3f}{'  (best)' if improved else ''}", flush=True)
@@ -179,6 +255,8 @@ def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainCon
         "train_loss": best["train_loss"], "epochs": cfg.epochs, "n_train": len(train_idx),
         "n_val": len(val_idx), "batch_size": batch_size, "seed": seed, "device": str(device),
     }
+    if cfg.target != "hard":
+        metrics.update(target=cfg.target, soft_temperature=cfg.soft_temperature)
     write_json(out_dir / METRICS_FILE, metrics)
     return {**metrics, "seconds": time.perf_counter() - t_start,
             "train_samples_per_s": len(train_idx) * cfg.epochs / max(t_train, 1e-9)}

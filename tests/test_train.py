@@ -2,6 +2,7 @@
 
 import csv
 import json
+import math
 import types
 
 import numpy as np
@@ -23,14 +24,14 @@ from nbv.config import ConfigError, from_dict
 from nbv.config import Train as TrainConfig
 from nbv.inputs import ArrayData, find_shards
 from nbv.resnet import resnet101
-from nbv.train import train_model
+from nbv.train import SOFT_KEYS, soft_targets, target_loss, train_model
 
 torch.set_num_threads(1)
 
 TRAIN = dict(models=["CNNDepth", "CNN2D", "MLP2D"], epochs=3, batch_size=16,
              batch_size_per_model={}, lr=1e-3, momentum=0.9, device="cpu", num_threads=1,
              max_train_samples=None, max_val_samples=None, mlp_weights_path=None,
-             mlp_input_size=64)
+             mlp_input_size=64, target="hard", soft_temperature=0.25)
 
 
 def config(**changes) -> TrainConfig:
@@ -89,9 +90,10 @@ def test_best_epoch_is_kept_not_the_last(tmp_path, monkeypatch):
     real = train_mod.run_epoch
     scripted = iter([0.3, 0.6, 0.5])
 
-    def fake(net, data, order, batch_size, device, optimizer=None, progress=False, desc=""):
+    def fake(net, data, order, batch_size, device, optimizer=None, progress=False, desc="",
+             targets=None):
         if optimizer is not None:
-            return real(net, data, order, batch_size, device, optimizer, progress, desc)
+            return real(net, data, order, batch_size, device, optimizer, progress, desc, targets)
         return 1.0, next(scripted)
 
     monkeypatch.setattr(train_mod, "run_epoch", fake)
@@ -145,6 +147,69 @@ def test_mlp_trains_head_on_frozen_features(tmp_path):
     model = build_model(ckpt, weights)
     pred, true = predict(model, val, np.arange(len(val)), 4)
     assert (pred == true).mean() == pytest.approx(ckpt.metrics["val_acc"])
+
+
+# --------------------------------------------------------------------------- #
+# Soft targets (train.target: soft)
+# --------------------------------------------------------------------------- #
+def test_soft_target_and_its_loss_on_a_hand_computed_case():
+    """Gains up 10, down 0, left 5, right: no move; temperature 0.5: the exponents are
+    g / (0.5 * 10) = 2, 0, 1 and -inf, so p = (e^2, 1, e, 0) / (e^2 + 1 + e). With logits
+    (1, 0, 0, 0), log softmax = (1 - L, -L, -L, -L), L = log(e + 3), so the
+    cross-entropy is -(p_up (1 - L) - (p_down + p_left) L) = L - p_up = 1.078427."""
+    e = math.e
+    z = e ** 2 + 1 + e
+    p = soft_targets(np.array([[10, 0, 5, -1]]), 0.5)
+    assert p.dtype == np.float32
+    np.testing.assert_allclose(p[0], [e ** 2 / z, 1 / z, e / z, 0.0], rtol=1e-6)
+    loss = target_loss(torch.tensor([[1.0, 0, 0, 0]]), torch.tensor([0]), torch.from_numpy(p))
+    assert float(loss) == pytest.approx(math.log(e + 3) - e ** 2 / z, rel=1e-6)
+    assert float(loss) == pytest.approx(1.078427, abs=1e-6)
+    # the hard target of the same sample: -log softmax(logits)_up = L - 1
+    hard = target_loss(torch.tensor([[1.0, 0, 0, 0]]), torch.tensor([0]))
+    assert float(hard) == pytest.approx(math.log(e + 3) - 1, rel=1e-6)
+
+
+def test_soft_target_limits_and_scale():
+    g = np.array([[100, 50, 0, -1], [10, 5, 0, -1], [7, 7, 0, 3], [0, 0, -1, 0]])
+    cold, hot = soft_targets(g, 1e-3), soft_targets(g, 1e3)
+    np.testing.assert_allclose(cold[0], [1, 0, 0, 0], atol=1e-6)      # -> the label
+    np.testing.assert_allclose(cold[2], [0.5, 0.5, 0, 0], atol=1e-6)  # ties share it
+    np.testing.assert_allclose(hot[0], [1 / 3, 1 / 3, 1 / 3, 0], atol=1e-3)  # -> uniform
+    np.testing.assert_allclose(soft_targets(g, 0.25)[0], soft_targets(g, 0.25)[1])  # scale-free
+    np.testing.assert_allclose(soft_targets(g, 0.25)[3], [1 / 3, 1 / 3, 0, 1 / 3])  # all zero
+    np.testing.assert_allclose(soft_targets(g, 0.25).sum(axis=1), 1, rtol=1e-6)
+    with pytest.raises(ValueError, match="sample 0: no direction has a move"):
+        soft_targets(np.array([[-1, -1, -1, -1]]), 0.25)
+
+
+def _with_gains(data: ArrayData, seed: int) -> ArrayData:
+    """The quadrant task with gains whose best direction is the label."""
+    rng = np.random.default_rng(seed)
+    gains = rng.integers(0, 50, size=(len(data), 4))
+    gains[np.arange(len(data)), data.labels] = 100
+    return ArrayData(data.inputs, data.labels, gains)
+
+
+def test_soft_targets_train_and_are_recorded(tmp_path, learned):
+    train, val = _with_gains(quadrant_data(160, 1, 0), 0), _with_gains(quadrant_data(64, 1, 1), 1)
+    m = train_model("CNNDepth", train, val, config(target="soft"), tmp_path, seed=7,
+                    progress=False)
+    assert m["val_acc"] > 0.9
+    assert m["target"] == "soft" and m["soft_temperature"] == 0.25
+    ckpt = load_checkpoint(tmp_path / "model.pt")
+    assert ckpt.train_config["target"] == "soft"
+    rows = list(csv.DictReader((tmp_path / "history.csv").open()))
+    hard_rows = list(csv.DictReader((learned[0] / "history.csv").open()))
+    assert rows[0]["train_loss"] != hard_rows[0]["train_loss"]  # another objective
+    # a hard-target checkpoint records the train section as before the option existed
+    hard = load_checkpoint(learned[0] / "model.pt")
+    assert not set(SOFT_KEYS) & set(hard.train_config)
+    assert "target" not in json.loads((learned[0] / "metrics.json").read_text())
+    with pytest.raises(ValueError, match="train.target: soft needs the samples' gains"):
+        data = quadrant_data(8, 1, 0)
+        train_model("CNNDepth", data, data, config(target="soft"), tmp_path / "x", seed=0,
+                    progress=False)
 
 
 # --------------------------------------------------------------------------- #
@@ -208,6 +273,8 @@ def test_unknown_model_and_bad_labels(tmp_path):
     ({"device": "tpu"}, "train.device: expected one of"),
     ({"max_train_samples": 1}, "train.max_train_samples"),
     ({"mlp_input_size": 16}, "train.mlp_input_size"),
+    ({"target": "fuzzy"}, "train.target: expected one of"),
+    ({"soft_temperature": 0.0}, "train.soft_temperature: must be > 0"),
     ({"colour": "red"}, "train.colour: unknown key"),
 ])
 def test_bad_train_config_names_the_key(changes, key):
