@@ -123,6 +123,7 @@ stages:
       - nbv/dataset.py
       - nbv/io.py
       - nbv/names.py
+      - nbv/onpolicyfile.py
       - nbv/samplefile.py
       - nbv/shards.py
       - nbv/utility.py
@@ -180,6 +181,175 @@ stages:
       outs:
         - models/${item}
 
+  # On-policy samples (README "On-policy samples"): r0 = the paper-recipe models, then per
+  # round of onpolicy.rounds (unrolled: each names the round before it) the runs, the
+  # mixed dataset and the model trained on it, which the next round runs.
+  onpolicy_start:
+    cmd: >-
+      python -m stages.onpolicy_start --models models --out-models models_onpolicy/r0
+      --out data/onpolicy/r0
+    deps:
+      - models
+      - stages/_common.py
+      - stages/onpolicy_start.py
+      - nbv/camera.py
+      - nbv/config.py
+      - nbv/config_data.py
+      - nbv/io.py
+      - nbv/names.py
+      - nbv/onpolicyfile.py
+      - nbv/samplefile.py
+      - nbv/utility.py
+      - nbv/volume.py
+    params:
+      - onpolicy.first_policies
+    outs:
+      - models_onpolicy/r0
+      - data/onpolicy/r0
+
+  onpolicy:
+    foreach: ${onpolicy.rounds}
+    do:
+      cmd: >-
+        python -m stages.onpolicy --round ${key} --previous data/onpolicy/${item}
+        --models models_onpolicy/${item} --scenes data/scenes --renders data/renders
+        --samples data/samples --out data/onpolicy/${key}
+      deps:
+        - data/onpolicy/${item}
+        - models_onpolicy/${item}
+        - data/scenes
+        - data/renders
+        - data/samples
+        - stages/_common.py
+        - stages/onpolicy.py
+        - nbv/camera.py
+        - nbv/checkpoint.py
+        - nbv/config.py
+        - nbv/config_data.py
+        - nbv/explore.py
+        - nbv/explore_room.py
+        - nbv/frames.py
+        - nbv/inputs.py
+        - nbv/io.py
+        - nbv/names.py
+        - nbv/nets.py
+        - nbv/onpolicy.py
+        - nbv/onpolicyfile.py
+        - nbv/oracle.py
+        - nbv/resnet.py
+        - nbv/room_volume.py
+        - nbv/runner.py
+        - nbv/samplefile.py
+        - nbv/samples.py
+        - nbv/scenefile.py
+        - nbv/shards.py
+        - nbv/strategies.py
+        - nbv/utility.py
+        - nbv/views.py
+        - nbv/volume.py
+      params:
+        - base
+        - samples.pixel_stride
+        - samples.free_margin_m
+        - samples.max_grid_voxels
+        - samples.tie_break
+        - dataset.train_rooms
+        - evaluate.unseen_rooms
+        - explore.rooms
+        - explore.count_pixel_stride
+        - explore.combgain_ray_stride
+        - explore.combgain_cnn_weight
+        - train.mlp_weights_path
+        - onpolicy.rooms
+        - onpolicy.rounds.${key}
+        - onpolicy.first_policies
+        - onpolicy.model
+        - onpolicy.starts
+        - onpolicy.steps
+        - onpolicy.jobs
+      outs:
+        - data/onpolicy/${key}
+
+  dataset_onpolicy:
+    foreach: ${onpolicy.rounds}
+    do:
+      cmd: >-
+        python -m stages.dataset_onpolicy --samples data/samples --onpolicy data/onpolicy/${key}
+        --out data/dataset_onpolicy/${key} --manifest metrics/dataset_onpolicy/${key}.json
+      deps:
+        - data/samples
+        - data/onpolicy/${key}
+        - stages/_common.py
+        - stages/dataset_onpolicy.py
+        - nbv/camera.py
+        - nbv/config.py
+        - nbv/config_data.py
+        - nbv/dataset.py
+        - nbv/io.py
+        - nbv/names.py
+        - nbv/onpolicyfile.py
+        - nbv/samplefile.py
+        - nbv/shards.py
+        - nbv/utility.py
+        - nbv/volume.py
+      params:
+        - base.seed
+        - base.depth_max_m
+        - dataset
+        - explore.rooms
+        - evaluate.unseen_rooms
+        - onpolicy.share
+      outs:
+        - data/dataset_onpolicy/${key}
+      metrics:
+        - metrics/dataset_onpolicy/${key}.json:
+            cache: false
+
+  train_onpolicy:
+    foreach: ${onpolicy.rounds}
+    do:
+      cmd: >-
+        python -m stages.train_onpolicy --round ${key} --dataset data/dataset_onpolicy/${key}
+        --out models_onpolicy/${key}
+      deps:
+        - data/dataset_onpolicy/${key}/train
+        - data/dataset_onpolicy/${key}/val
+        - stages/_common.py
+        - stages/train_onpolicy.py
+        - nbv/camera.py
+        - nbv/checkpoint.py
+        - nbv/config.py
+        - nbv/config_data.py
+        - nbv/inputs.py
+        - nbv/io.py
+        - nbv/names.py
+        - nbv/nets.py
+        - nbv/resnet.py
+        - nbv/samplefile.py
+        - nbv/shards.py
+        - nbv/train.py
+        - nbv/utility.py
+        - nbv/volume.py
+      params:
+        - base.seed
+        - base.depth_max_m
+        - train.epochs
+        - train.batch_size
+        - train.batch_size_per_model
+        - train.lr
+        - train.momentum
+        - train.device
+        - train.num_threads
+        - train.max_train_samples
+        - train.max_val_samples
+        - train.mlp_weights_path
+        - train.mlp_input_size
+        - train.target
+        - train.soft_temperature
+        - onpolicy.model
+      outs:
+        - models_onpolicy/${key}
+
   evaluate:
     cmd: >-
       python -m stages.evaluate --models-dir models --dataset data/dataset
@@ -201,6 +371,7 @@ stages:
       - nbv/io.py
       - nbv/names.py
       - nbv/nets.py
+      - nbv/onpolicyfile.py
       - nbv/resnet.py
       - nbv/samplefile.py
       - nbv/shards.py

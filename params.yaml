@@ -106,3 +106,15 @@ explore:                     # the exploration benchmark (docs/exploration.md)
   close_margin: 0.02         # findings: final coverages this close count as "close"
   approach_ratio: 0.9        # findings: "approaches OracleDepth2" = at least 90% of its final
   jobs: 1                    # worker processes over (room, start) runs; 1 = in-process
+
+onpolicy:                    # training states from the policies' own runs (DAgger; README)
+  rooms: null                # null = dataset.train_rooms; never an exploration or unseen room
+  rounds: {r1: r0}           # unrolled rounds (DVC foreach), each naming the round before it
+                             # (r0 = the paper-recipe models); add r2: r1 for a second round
+  first_policies: [OracleDepth2, CNN5D]  # round 1: the expert's runs and the paper-recipe CNN5D's
+  model: CNN5D               # trained on each round's mix -> models_onpolicy/<round>/CNN5D,
+                             # the policy of the next round
+  starts: 8                  # seeded start views per room and round (any view of the sphere)
+  steps: 150                 # moves per run (as explore.steps); each decision's state is a sample
+  share: 0.5                 # on-policy share of every class in every split of the mixed dataset
+  jobs: 1                    # worker processes over a room's start views; 1 = in-process

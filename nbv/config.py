@@ -1,8 +1,8 @@
 """The whole ``params.yaml``: the learning sections and ``load_params``.
 
 The loader, ``ConfigError`` and the data stages' sections live in ``nbv.config_data``
-(re-exported here); this module adds the sections of the dataset, train, evaluate and
-explore stages and ``Params``, the whole file with its cross-section checks.
+(re-exported here); this module adds the sections of the dataset, train, evaluate,
+explore and on-policy stages and ``Params``, the whole file with its cross-section checks.
 """
 
 from __future__ import annotations
@@ -30,7 +30,11 @@ from .config_data import (  # noqa: F401  (re-exported: one import for the whole
     read_params_file,
     section_hash,
 )
-from .names import HANDCRAFTED_STRATEGIES, MODELS
+from .names import CNN_MODELS, HANDCRAFTED_STRATEGIES, MODELS
+
+ONPOLICY_STRATEGIES = tuple(s for s in HANDCRAFTED_STRATEGIES if s != "CombGain")
+"""Strategies without a model of their own that can make on-policy runs (CombGain reads
+CNNDepth's, which the rounds do not carry)."""
 
 
 @dataclass(frozen=True)
@@ -247,6 +251,73 @@ class Explore:
             raise ConfigError(f"{key}.approach_ratio: must be in (0, 1], got {self.approach_ratio}")
 
 
+ROUND0 = "r0"
+"""The round before the first: the paper-recipe models of ``models/``, no on-policy samples."""
+
+
+@dataclass(frozen=True)
+class Onpolicy:
+    """Training states from the policies' own runs in the training rooms (dataset
+    aggregation, DAgger: Ross et al. 2011; README "On-policy samples")."""
+
+    rooms: tuple[str, ...] | None
+    """Rooms the runs visit; null = ``dataset.train_rooms``. Training rooms only: never
+    an exploration room (``explore.rooms``) or an unseen room of ``evaluate``."""
+    rounds: dict[str, str]
+    """The unrolled rounds, in order, each naming the round before it (``r0`` for the
+    first): the DVC stages' paths need the name, so it must be the previous entry."""
+    first_policies: tuple[str, ...]
+    """The first round's policies: strategies that need no model (OracleDepth2: the
+    expert's trajectories) and/or CNN models of ``train.models`` (``models/<name>``)."""
+    model: str
+    """The CNN trained on each round's mix (``models_onpolicy/<round>/<model>``); the
+    policy of the round after it."""
+    starts: int
+    """Start views per room and round, drawn without replacement from every view of the
+    sphere with a generator seeded by (base.seed, room, round)."""
+    steps: int
+    """Moves per run; the state of each of the ``steps`` decisions is a sample."""
+    share: float
+    """The on-policy samples' share of every class in every split of the mixed dataset."""
+    jobs: int
+    """Worker processes over a room's start views (fork); 1 = in-process."""
+
+    def validate(self, key: str) -> None:
+        if not self.rounds:
+            raise ConfigError(f"{key}.rounds: list at least one round")
+        before = ROUND0
+        for name, prev in self.rounds.items():
+            if name == ROUND0 or not name.replace("_", "").replace("-", "").isalnum():
+                raise ConfigError(f"{key}.rounds.{name}: use letters, digits, '_' and '-' "
+                                  f"(names become folder names), not {ROUND0!r}")
+            if prev != before:
+                raise ConfigError(f"{key}.rounds.{name}: must name the round before it, "
+                                  f"{before!r} (got {prev!r})")
+            before = name
+        if not self.first_policies:
+            raise ConfigError(f"{key}.first_policies: list at least one policy")
+        if len(set(self.first_policies)) != len(self.first_policies):
+            raise ConfigError(f"{key}.first_policies: a policy is listed twice: "
+                              f"{list(self.first_policies)}")
+        known = (*ONPOLICY_STRATEGIES, *CNN_MODELS)
+        for name in self.first_policies:
+            if name not in known:
+                raise ConfigError(f"{key}.first_policies: {name!r} cannot be a policy here "
+                                  f"(known: {', '.join(known)})")
+        if self.model not in CNN_MODELS:
+            raise ConfigError(f"{key}.model: expected a CNN model ({', '.join(CNN_MODELS)}), "
+                              f"got {self.model!r}")
+        for name in ("starts", "steps", "jobs"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{key}.{name}: must be >= 1, got {getattr(self, name)}")
+        if not 0 <= self.share <= 1:
+            raise ConfigError(f"{key}.share: must be in [0, 1], got {self.share}")
+
+    def policies(self, round_name: str) -> tuple[str, ...]:
+        """The policies of a round: ``first_policies`` in the first, ``model`` after."""
+        return self.first_policies if self.rounds[round_name] == ROUND0 else (self.model,)
+
+
 @dataclass(frozen=True)
 class Params:
     """The whole ``params.yaml``."""
@@ -261,6 +332,7 @@ class Params:
     train: Train
     evaluate: Evaluate
     explore: Explore
+    onpolicy: Onpolicy
 
     def validate(self, key: str) -> None:
         DataParams.validate(self, key)  # type: ignore[arg-type]
@@ -278,6 +350,19 @@ class Params:
         if both:
             raise ConfigError(f"evaluate.unseen_rooms: {sorted(both)[0]!r} is a training room "
                               "(dataset.train_rooms); unseen rooms never enter the dataset")
+        check_onpolicy_rooms(self.onpolicy_rooms, self.explore.rooms, self.unseen_rooms,
+                             self.dataset.train_rooms)
+        for name in self.onpolicy.first_policies:
+            if name in CNN_MODELS and name not in self.train.models:
+                raise ConfigError(f"onpolicy.first_policies: {name!r} is not trained "
+                                  f"(train.models: {list(self.train.models)})")
+
+    @property
+    def onpolicy_rooms(self) -> tuple[str, ...]:
+        """The rooms the on-policy runs visit (``onpolicy.rooms``, null = the training rooms)."""
+        if self.onpolicy.rooms is None:
+            return tuple(self.dataset.train_rooms)
+        return tuple(self.onpolicy.rooms)
 
     @property
     def unseen_rooms(self) -> tuple[str, ...]:
@@ -286,6 +371,23 @@ class Params:
         if self.evaluate.unseen_rooms is None:
             return tuple(self.explore.rooms)
         return tuple(self.evaluate.unseen_rooms)
+
+
+def check_onpolicy_rooms(rooms, explore_rooms, unseen_rooms, train_rooms) -> None:
+    """ConfigError naming ``onpolicy.rooms`` unless every room is a training room and
+    none is an exploration room or an unseen room of the evaluate stage."""
+    if len(set(rooms)) != len(rooms):
+        raise ConfigError(f"onpolicy.rooms: a room is listed twice: {list(rooms)}")
+    for name in rooms:
+        if name in explore_rooms:
+            raise ConfigError(f"onpolicy.rooms: {name!r} is an exploration room "
+                              "(explore.rooms); held-out rooms are never visited for training")
+        if name in unseen_rooms:
+            raise ConfigError(f"onpolicy.rooms: {name!r} is an unseen room of the evaluate "
+                              "stage (evaluate.unseen_rooms); it never enters training")
+        if name not in train_rooms:
+            raise ConfigError(f"onpolicy.rooms: {name!r} is not a training room "
+                              f"(dataset.train_rooms: {list(train_rooms)})")
 
 
 # --------------------------------------------------------------------------- #

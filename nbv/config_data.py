@@ -8,9 +8,9 @@ each dataclass's ``validate`` method, so a stage never sees an impossible value.
 This module holds the sections of the data stages (``base``, ``rooms``, ``scenes``,
 ``render``, ``samples``) and ``load_data_params``, which validates those sections and
 only the names of the others. The learning sections (``dataset``, ``train``,
-``evaluate``, ``explore``) and the whole file live in ``nbv.config``. The split keeps a
-change to a learning parameter's code from rerunning the scenes, render and samples
-stages (DVC reruns a stage when any module it imports changes).
+``evaluate``, ``explore``, ``onpolicy``) and the whole file live in ``nbv.config``. The
+split keeps a change to a learning parameter's code from rerunning the scenes, render
+and samples stages (DVC reruns a stage when any module it imports changes).
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ import yaml
 from .camera import Camera
 
 SECTIONS = ("base", "rooms", "scenes", "render", "samples", "dataset", "train", "evaluate",
-            "explore")
+            "explore", "onpolicy")
 """Every top-level key of ``params.yaml``, in file order."""
 DATA_SECTIONS = SECTIONS[:5]
 """The sections the data stages (scenes, render, samples) read."""

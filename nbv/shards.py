@@ -81,6 +81,25 @@ SCHEMA: dict[str, Field] = {
                      "-1 padded at the end"),
 }
 
+# Arrays of a dataset that mixes in on-policy samples (``nbv.onpolicy``): present all
+# together, in every shard of such a dataset, or not at all. ``visited`` is
+# ceil(n_views / 8) bytes per sample (shape -1 here: ``field_shape``).
+ONPOLICY_FIELDS: dict[str, Field] = {
+    "source": Field((), np.int8, "index",
+                    "0 = a neighbourhood sample (the samples stage), 1 = an on-policy sample "
+                    "(a state of a policy's run, nbv.onpolicy)"),
+    "visited": Field((-1,), np.uint8, "bits",
+                     "the views integrated (the current view included) as a packed bit "
+                     "mask: view v is bit v % 8 (least significant first) of byte v // 8"),
+    "n_visited": Field((), np.int16, "count", "views the mask holds"),
+    "policy": Field((), np.int8, "index",
+                    "the run's policy: index into attribute ``policies``; -1 = neighbourhood"),
+    "start": Field((), np.int16, "id", "the run's start view; -1 = neighbourhood"),
+    "step": Field((), np.int16, "count",
+                  "moves made before the state (0 = the start view); -1 = neighbourhood"),
+}
+ALL_FIELDS: dict[str, Field] = {**SCHEMA, **ONPOLICY_FIELDS}
+
 ATTRS: dict[str, str] = {
     "schema": f"schema version, ``{SHARD_SCHEMA}``",
     "split": "``train``, ``val`` or ``test``",
@@ -97,7 +116,17 @@ ATTRS: dict[str, str] = {
     "split_by": "``sample`` or ``room`` (``dataset.split_by``)",
     "code_version": "version of the ``nbv`` package that wrote the file",
 }
-JSON_ATTRS = ("rooms", "levels")
+ONPOLICY_ATTRS: dict[str, str] = {
+    "policies": "the on-policy runs' policies as ``<round>/<policy>`` (JSON list); "
+                "``policy`` indexes it",
+}
+JSON_ATTRS = ("rooms", "levels", "policies")
+
+
+def field_shape(key: str, n_views: int) -> tuple[int, ...]:
+    """Per-sample shape of array ``key`` in a dataset of ``n_views`` views."""
+    shape = ALL_FIELDS[key].shape
+    return ((int(n_views) + 7) // 8,) if shape == (-1,) else shape
 
 class ShardError(ValueError):
     """A shard is missing, truncated, corrupt or of another schema; or a bad request.
@@ -127,28 +156,35 @@ def write_shard(path: str | Path, arrays: dict[str, np.ndarray], attrs: dict,
     """Write one shard atomically: a failure leaves no file (and no partial file).
 
     Args:
-        arrays: every key of ``SCHEMA`` as (N, *shape) arrays of the schema dtype.
+        arrays: every key of ``SCHEMA`` as (N, *shape) arrays of the schema dtype, and
+            for a dataset with on-policy samples every key of ``ONPOLICY_FIELDS`` too.
         attrs: every attribute of ``ATTRS`` except ``schema``, ``n_samples`` and
-            ``code_version`` (filled in here); ``rooms``/``levels`` as lists.
+            ``code_version`` (filled in here), plus ``ONPOLICY_ATTRS`` with on-policy
+            arrays; ``rooms``/``levels``/``policies`` as lists.
         compression: ``none``, ``lzf`` or ``gzip`` (at ``level``).
     """
     path = Path(path)
     filt = _filters(compression, level)
-    missing = set(SCHEMA) - set(arrays)
-    extra = set(arrays) - set(SCHEMA)
+    onpolicy = bool(set(arrays) & set(ONPOLICY_FIELDS))
+    fields = ALL_FIELDS if onpolicy else SCHEMA
+    missing = set(fields) - set(arrays)
+    extra = set(arrays) - set(fields)
     assert not missing and not extra, (sorted(missing), sorted(extra))
     n = len(arrays["label"])
-    for key, fld in SCHEMA.items():
+    for key, fld in fields.items():
         a = arrays[key]
-        assert a.dtype == fld.dtype and a.shape == (n, *fld.shape), (key, a.dtype, a.shape)
+        shape = field_shape(key, attrs["n_views"])
+        assert a.dtype == fld.dtype and a.shape == (n, *shape), (key, a.dtype, a.shape)
     full = {**attrs, "schema": SHARD_SCHEMA, "n_samples": n, "code_version": __version__}
-    assert set(full) == set(ATTRS), sorted(set(full) ^ set(ATTRS))
+    names = {**ATTRS, **ONPOLICY_ATTRS} if onpolicy else ATTRS
+    assert set(full) == set(names), sorted(set(full) ^ set(names))
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w", libver=H5_LIBVER) as f:
-            for key, fld in SCHEMA.items():
+            for key in fields:
                 f.create_dataset(key, data=np.ascontiguousarray(arrays[key]),
-                                 chunks=(max(1, min(n, chunk_rows)), *fld.shape), **filt)
-            for name in ATTRS:
+                                 chunks=(max(1, min(n, chunk_rows)),
+                                         *field_shape(key, attrs["n_views"])), **filt)
+            for name in names:
                 value = full[name]
                 f.attrs[name] = json.dumps(list(value)) if name in JSON_ATTRS else value
     return path
@@ -183,20 +219,27 @@ def _structure_problems(f: h5py.File) -> tuple[list[str], dict]:
     for name in JSON_ATTRS:
         if name in attrs and not isinstance(attrs[name], list):
             problems.append(f"attribute {name!r}: not a JSON list: {attrs[name]!r}")
-    problems += [f"array {k!r} missing" for k in SCHEMA if k not in f]
-    problems += [f"unknown array {k!r}" for k in f if k not in SCHEMA]
+    onpolicy = any(k in f for k in ONPOLICY_FIELDS)
+    fields = ALL_FIELDS if onpolicy else SCHEMA
+    problems += [f"array {k!r} missing" for k in fields if k not in f]
+    problems += [f"unknown array {k!r}" for k in f if k not in fields]
+    if onpolicy:
+        problems += [f"attribute {a!r} missing (the shard holds on-policy arrays)"
+                     for a in ONPOLICY_ATTRS if a not in attrs]
     n = attrs.get("n_samples")
-    for key, fld in SCHEMA.items():
+    n_views = attrs.get("n_views", 0)
+    for key, fld in fields.items():
         if key not in f:
             continue
         ds = f[key]
         if not isinstance(ds, h5py.Dataset):
             problems.append(f"{key!r} is not an array")
             continue
+        shape = field_shape(key, n_views if isinstance(n_views, int) else 0)
         if ds.dtype != fld.dtype:
             problems.append(f"{key}: dtype {ds.dtype}, expected {np.dtype(fld.dtype)}")
-        if ds.shape[1:] != fld.shape or ds.shape[:1] != (n,):
-            problems.append(f"{key}: shape {ds.shape}, expected {(n, *fld.shape)}")
+        if ds.shape[1:] != shape or ds.shape[:1] != (n,):
+            problems.append(f"{key}: shape {ds.shape}, expected {(n, *shape)}")
     return problems, attrs
 
 
@@ -242,14 +285,18 @@ def read_shard(path: str | Path, keys: Iterable[str] | None = None,
     failed checksum or decompression) or of another schema.
     """
     path = Path(path)
-    keys = list(SCHEMA if keys is None else keys)
-    unknown = [k for k in keys if k not in SCHEMA]
+    unknown = [k for k in (keys or ()) if k not in ALL_FIELDS]
     if unknown:
-        raise ShardError(path, f"unknown key(s) {unknown}; known: {', '.join(SCHEMA)}")
+        raise ShardError(path, f"unknown key(s) {unknown}; known: {', '.join(ALL_FIELDS)}")
     with _open(path) as f, _guard(path):
         problems, attrs = _structure_problems(f)
         if problems:
             raise ShardError(path, problems[0])
+        if keys is None:
+            keys = [k for k in ALL_FIELDS if k in f]
+        missing = [k for k in keys if k not in f]
+        if missing:
+            raise ShardError(path, f"no array {missing[0]!r} (a shard without on-policy samples)")
         sel = slice(None) if rows is None else np.asarray(rows)
         arrays = {k: f[k][sel] for k in keys}
     return arrays, attrs
@@ -285,7 +332,8 @@ def load_shards(paths: Sequence[Path], keys: Sequence[str]) -> tuple[dict[str, n
         attrs = read_attrs(p)
         metas.append(attrs)
     total = sum(int(a["n_samples"]) for a in metas)
-    arrays = {k: np.empty((total, *SCHEMA[k].shape), SCHEMA[k].dtype) for k in keys}
+    n_views = int(metas[0].get("n_views", 0)) if metas else 0
+    arrays = {k: np.empty((total, *field_shape(k, n_views)), ALL_FIELDS[k].dtype) for k in keys}
     lo = 0
     for p, attrs in zip(paths, metas):
         n = int(attrs["n_samples"])
@@ -342,16 +390,20 @@ def value_problems(a: dict[str, np.ndarray], attrs: dict) -> list[str]:
     n_views = int(attrs.get("n_views", 0))
     view = a["view"].astype(np.int64)
     bad("view", (view < 0) | (view >= n_views), f"outside 0..{n_views - 1}")
+    # Neighbourhood samples (every sample of a dataset without on-policy arrays) carry a
+    # level and a history; on-policy samples carry -1 there and their run's provenance.
+    onp = a["source"] == 1 if "source" in a else np.zeros(len(label), bool)
+    nb = ~onp
     levels = np.asarray(attrs.get("levels") or [], dtype=np.float32)
     li = a["level_index"].astype(np.int64)
-    bad("level_index", (li < 0) | (li >= len(levels)), f"outside 0..{len(levels) - 1}")
+    bad("level_index", nb & ((li < 0) | (li >= len(levels))), f"outside 0..{len(levels) - 1}")
     lv = a["level"]
-    bad("level", ~np.isfinite(lv) | (lv < 0) | (lv > 1), "outside [0, 1]")
+    bad("level", nb & (~np.isfinite(lv) | (lv < 0) | (lv > 1)), "outside [0, 1]")
     if len(levels):
-        ok = (li >= 0) & (li < len(levels))
+        ok = nb & (li >= 0) & (li < len(levels))
         bad("level", ok & (lv != levels[np.clip(li, 0, len(levels) - 1)]),
             "not equal to levels[level_index]")
-    bad("combination", a["combination"] < 0, "negative")
+    bad("combination", nb & (a["combination"] < 0), "negative")
     h = a["history"].astype(np.int64)
     bad("history", (h < -1) | (h >= n_views), f"with ids outside -1..{n_views - 1}")
     pad = h < 0
@@ -359,19 +411,64 @@ def value_problems(a: dict[str, np.ndarray], attrs: dict) -> list[str]:
     bad("history", (h == view[:, None]), "containing the current view")
     srt = np.sort(h, axis=1)
     bad("history", (srt[:, 1:] == srt[:, :-1]) & (srt[:, 1:] >= 0), "with a repeated id")
-    bad("history", (lv == 0) & ~pad.all(axis=1), "non-empty at level 0")
+    bad("history", nb & (lv == 0) & ~pad.all(axis=1), "non-empty at level 0")
     if len(label):
-        key = np.stack([a["room"], a["view"], a["level_index"], a["combination"]], 1)
+        key = np.stack([a["room"], a["view"], a["level_index"], a["combination"]], 1)[nb]
         _, first, counts = np.unique(key, axis=0, return_index=True, return_counts=True)
         if (counts > 1).any():
-            i = int(first[np.argmax(counts > 1)])
+            i = int(np.flatnonzero(nb)[first[np.argmax(counts > 1)]])
             problems.append(f"provenance: {int((counts > 1).sum())} (room, view, level, "
                             f"combination) repeated (first: sample {i})")
+    if "source" in a:
+        problems += _onpolicy_problems(a, attrs, onp, bad)
     if attrs.get("split") not in SPLITS:
         problems.append(f"attribute 'split': {attrs.get('split')!r} not one of {list(SPLITS)}")
     si, ns = attrs.get("shard_index"), attrs.get("n_shards")
     if not (isinstance(si, int) and isinstance(ns, int) and 0 <= si < ns):
         problems.append(f"attributes 'shard_index' {si!r} / 'n_shards' {ns!r} inconsistent")
+    return problems
+
+
+def _onpolicy_problems(a: dict[str, np.ndarray], attrs: dict, onp: np.ndarray, bad) -> list[str]:
+    """Problems of the on-policy arrays (``ONPOLICY_FIELDS``); ``bad`` records others."""
+    problems: list[str] = []
+    n_views = int(attrs.get("n_views", 0))
+    src = a["source"]
+    bad("source", (src != 0) & (src != 1), "not 0 or 1")
+    bits = np.unpackbits(a["visited"], axis=1, count=n_views, bitorder="little").astype(bool)
+    view = a["view"].astype(np.int64).clip(0, max(n_views - 1, 0))
+    rows = np.arange(len(src))
+    bad("visited", ~bits[rows, view], "without the current view")
+    bad("n_visited", a["n_visited"] != bits.sum(axis=1), "not the number of masked views")
+    h = a["history"].astype(np.int64)
+    hist = np.zeros_like(bits)
+    r, c = np.nonzero(h >= 0)
+    hist[r, h[r, c]] = True
+    hist[rows, view] = True
+    nb = ~onp
+    bad("visited", nb[:, None] & (bits != hist), "not the view and its history "
+        "(a neighbourhood sample)")
+    n_pol = len(attrs.get("policies") or [])
+    pol = a["policy"].astype(np.int64)
+    bad("policy", onp & ((pol < 0) | (pol >= n_pol)), f"outside 0..{n_pol - 1}")
+    bad("start", onp & ((a["start"] < 0) | (a["start"] >= n_views)),
+        f"outside 0..{n_views - 1}")
+    bad("step", onp & (a["step"] < 0), "negative")
+    for key in ("policy", "start", "step"):
+        bad(key, nb & (a[key] != -1), "not -1 for a neighbourhood sample")
+    bad("level", onp & (a["level"] != -1), "not -1 for an on-policy sample")
+    for key in ("level_index", "combination"):
+        bad(key, onp & (a[key] != -1), "not -1 for an on-policy sample")
+    bad("history", onp[:, None] & (h != -1), "not empty for an on-policy sample")
+    if onp.any():
+        key = np.concatenate([a["room"][onp, None].view(np.uint8).reshape(int(onp.sum()), -1),
+                              a["view"][onp, None].view(np.uint8).reshape(int(onp.sum()), -1),
+                              a["visited"][onp]], axis=1)
+        _, first, counts = np.unique(key, axis=0, return_index=True, return_counts=True)
+        if (counts > 1).any():
+            i = int(np.flatnonzero(onp)[first[np.argmax(counts > 1)]])
+            problems.append(f"provenance: {int((counts > 1).sum())} on-policy (room, view, "
+                            f"visited) repeated (first: sample {i})")
     return problems
 
 

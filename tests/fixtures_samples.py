@@ -147,3 +147,75 @@ def build_small_dataset(root: str | Path, rooms=("room_a", "room_b", "room_c"),
     out = root / name
     manifest = build_dataset(samples, out, cfg, seed, 5.5, exclude_rooms=extra_rooms)
     return samples, out, manifest
+
+
+def synthetic_onpolicy_arrays(room: str, samples: dict[str, np.ndarray], n_states: int = 120,
+                              seed: int = 0, n_policies: int = 2) -> dict[str, np.ndarray]:
+    """Every array of an on-policy samples file (``nbv.onpolicyfile``) for a synthetic
+    room whose samples file holds ``samples``: the same per-view depth inputs, distinct
+    random (view, visited set) states with random gains (same bias as the samples)."""
+    from nbv.onpolicyfile import pack_views
+
+    n_views = len(samples["depth"])
+    rng = np.random.default_rng([seed, zlib.crc32(room.encode()), 7])
+    rows = {k: [] for k in ("view", "visited", "n_visited", "policy", "start", "step", "action")}
+    seen = set()
+    while len(rows["view"]) < n_states:
+        v = int(rng.integers(n_views))
+        k = int(rng.integers(1, n_views))
+        views = {v, *rng.choice(n_views, size=k, replace=False).tolist()}
+        key = (v, tuple(sorted(views)))
+        if key in seen:
+            continue
+        seen.add(key)
+        for name, value in (("view", v), ("visited", pack_views(views, n_views)),
+                            ("n_visited", len(views)), ("policy", rng.integers(n_policies)),
+                            ("start", rng.integers(n_views)), ("step", len(views) - 1),
+                            ("action", rng.integers(4))):
+            rows[name].append(value)
+    gains = (rng.integers(0, 400, size=(n_states, 4)) + np.array(GAIN_BIAS)).astype(np.int32)
+    zero = rng.random(n_states) < 0.04
+    gains[zero] = 0
+    best = gains.max(axis=1)
+    maps = (rng.random((n_states, MAP_H, MAP_W)) < 0.3).astype(np.uint8)
+    return {
+        "view": np.asarray(rows["view"], np.int16), "visited": np.stack(rows["visited"]),
+        "n_visited": np.asarray(rows["n_visited"], np.int16),
+        "policy": np.asarray(rows["policy"], np.int8), "start": np.asarray(rows["start"], np.int16),
+        "step": np.asarray(rows["step"], np.int16), "action": np.asarray(rows["action"], np.int8),
+        "gains": gains, "label": (gains == best[:, None]).argmax(axis=1).astype(np.int8),
+        "n_tied": (gains == best[:, None]).sum(axis=1).astype(np.int8), "all_zero": zero,
+        "utility_map": maps, "utility": np.stack([resize_input(m) for m in maps]),
+        "depth": samples["depth"], "scaled_depth": samples["scaled_depth"],
+    }
+
+
+def write_onpolicy_tree(folder: str | Path, samples: dict[str, dict], rounds=("r1",),
+                        n_states: int = 120, policies=("OracleDepth2", "CNN5D@r0"),
+                        seeds=None) -> dict:
+    """An on-policy aggregate (``nbv.onpolicy``'s layout: ``rounds.json`` and
+    ``<round>/<room>/onpolicy.h5``) of synthetic states for the rooms of ``samples``
+    ({room: samples arrays}); round i draws with seed ``seeds[i]`` (default i). Returns
+    {(round, room): arrays}."""
+    import json
+
+    from nbv.onpolicyfile import ONPOLICY_FILE, ROUNDS_FILE, write_onpolicy
+
+    folder = Path(folder)
+    out, entries = {}, []
+    for i, rnd in enumerate(rounds):
+        files = {}
+        seed = i if seeds is None else seeds[i]
+        for room, arrays in samples.items():
+            a = synthetic_onpolicy_arrays(room, arrays, n_states, seed=seed,
+                                          n_policies=len(policies))
+            rel = f"{rnd}/{room}/{ONPOLICY_FILE}"
+            write_onpolicy(folder / rel, a, {
+                "room": room, "round": rnd, "policies": list(policies), "seed": i, "steps": 150,
+                "n_views": len(arrays["depth"]), "depth_max_m": 5.5, "tie_break": "first",
+                "params_hash": f"synthetic-onpolicy-{seed}"})
+            files[room] = rel
+            out[(rnd, room)] = a
+        entries.append({"round": rnd, "policies": list(policies), "files": files})
+    (folder / ROUNDS_FILE).write_text(json.dumps({"rounds": entries}))
+    return out

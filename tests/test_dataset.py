@@ -1,5 +1,7 @@
 """The dataset stage: gather, balance, split, shard, manifest (docs/method.md section 8)."""
 
+import shutil
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -348,3 +350,182 @@ def test_stage_writes_dataset_and_manifest(tmp_path, monkeypatch, built):
         stage.main(["--samples", str(samples), "--out", str(tmp_path / "ds2"),
                     "--manifest", str(tmp_path / "m2.json")])
     assert not (tmp_path / "ds2").exists()
+
+
+# --------------------------------------------------------------------------- #
+# Mixed with on-policy samples (nbv.onpolicy)
+# --------------------------------------------------------------------------- #
+def _mixed(root, share, name, rounds=("r1",), **cfg_kwargs):
+    """Synthetic samples of ROOMS (room_x held out), an on-policy aggregate of theirs and
+    a mixed dataset at ``share``: (samples, onpolicy folder, out, manifest)."""
+    from nbv.dataset import build_mixed_dataset
+
+    from .fixtures_samples import write_onpolicy_tree
+
+    root = Path(root)
+    samples = root / "samples"
+    if not samples.exists():
+        build_small_dataset(root, ROOMS)
+    onpolicy = root / ("onpolicy_" + "_".join(rounds))
+    if not onpolicy.exists():
+        write_onpolicy_tree(onpolicy, {r: read_samples(samples / r / SAMPLES_FILE)[0]
+                                       for r in ROOMS}, rounds)
+    cfg = params_section("dataset", **{"train_rooms": list(ROOMS), "shard_size": 100,
+                                       **cfg_kwargs})
+    out = root / name
+    manifest = build_mixed_dataset(samples, onpolicy, out, cfg, share, 2020, 5.5,
+                                   exclude_rooms=("room_x",))
+    return samples, onpolicy, out, manifest
+
+
+@pytest.fixture(scope="module")
+def mixed(tmp_path_factory):
+    return _mixed(tmp_path_factory.mktemp("mix"), 0.25, "mix25")
+
+
+def test_mix_counts_hold_the_share_exactly():
+    from nbv.dataset import mix_counts
+
+    assert mix_counts(np.array([50, 40, 60, 45]), np.array([30, 12, 20, 25]), 0.25) == (36, 12)
+    assert mix_counts(np.array([50, 40, 60, 45]), np.array([30, 12, 20, 25]), 0.5) == (12, 12)
+    assert mix_counts(np.array([50, 40, 60, 45]), np.array([30, 12, 20, 25]), 0.0) == (40, 0)
+    assert mix_counts(np.array([50, 40, 60, 45]), np.array([30, 12, 20, 25]), 1.0) == (0, 12)
+    assert mix_counts(np.array([50, 40, 60, 45]), np.array([30, 12, 20, 25]), 0.25, cap=8) == (6, 2)
+    assert mix_counts(np.array([5, 5, 5, 5]), np.array([0, 3, 3, 3]), 0.0) == (5, 0)
+    with pytest.raises(DatasetError, match="no on-policy sample of class 'up'"):
+        mix_counts(np.array([5, 5, 5, 5]), np.array([0, 3, 3, 3]), 0.5)
+
+
+def test_mixed_dataset_holds_the_share_in_every_split_and_class(mixed):
+    _, _, out, manifest = mixed
+    for s in SPLITS:
+        a, metas = _split_arrays(out, manifest, s, ["label", "source"])
+        per = np.stack([np.bincount(a["label"][a["source"] == k], minlength=4) for k in (0, 1)])
+        assert (per == per[:, :1]).all(), (s, per)  # every class: the same k_N and k_P
+        k_n, k_p = per[:, 0]
+        assert k_p > 0 and k_p == int(np.floor(0.25 * (k_n + k_p) + 0.5)), (s, k_n, k_p)
+        got = manifest["onpolicy"]["counts"][s]
+        assert (got["neighbourhood"], got["onpolicy"]) == (4 * k_n, 4 * k_p)
+        assert got["share"] == pytest.approx(k_p / (k_n + k_p), abs=1e-6)
+        assert all(m["policies"] == ["r1/OracleDepth2", "r1/CNN5D@r0"] for m in metas)
+
+
+def test_mixed_dataset_puts_no_view_in_two_splits(mixed):
+    """The (room, view) split unit holds across both sources: an on-policy state at a
+    view lands in that view's split, whatever its history."""
+    _, _, out, manifest = mixed
+    units = {}
+    for s in SPLITS:
+        a, _ = _split_arrays(out, manifest, s, ["room", "view", "source"])
+        units[s] = set(zip(a["room"].tolist(), a["view"].tolist()))
+        assert set(a["source"].tolist()) == {0, 1}
+    for i, x in enumerate(SPLITS):
+        for y in SPLITS[i + 1:]:
+            assert not units[x] & units[y], (x, y)
+    assert {k: v for k, v in manifest["shared"].items() if k.startswith("views")} == {
+        "views_train_val": 0, "views_train_test": 0, "views_val_test": 0}
+
+
+def test_mixed_shards_check_and_load(mixed):
+    from nbv.inputs import ShardDataset
+    from nbv.onpolicyfile import unpack_views
+    from nbv.shards import check_shard
+
+    _, onpolicy, out, manifest = mixed
+    for s in SPLITS:
+        for shard in manifest["shards"][s]:
+            assert check_shard(out / shard) == [], shard
+    a, metas = _split_arrays(out, manifest, "train")
+    n_views = metas[0]["n_views"]
+    nb = np.flatnonzero(a["source"] == 0)[0]  # a neighbourhood sample: its view + history
+    hist = a["history"][nb]
+    assert unpack_views(a["visited"][nb], n_views).tolist() == sorted(
+        [int(a["view"][nb]), *hist[hist >= 0].tolist()])
+    op = np.flatnonzero(a["source"] == 1)
+    assert (a["level"][op] == -1).all() and (a["history"][op] == -1).all()
+    ds = ShardDataset(out / "train", "CNN5D", 5.5)
+    assert ds.gains.shape == (len(ds), 4) and len(ds) == manifest["counts"]["train"]["total"]
+    # a damaged on-policy provenance is found
+    from nbv.shards import read_shard, value_problems
+
+    arrays, attrs = read_shard(out / manifest["shards"]["train"][0])
+    arrays["n_visited"] = arrays["n_visited"] + 1
+    assert any(p.startswith("n_visited:") for p in value_problems(arrays, attrs))
+
+
+def test_mixed_share_zero_is_the_dataset_without_onpolicy_samples(tmp_path, mixed, built_view):
+    samples, _, out0, m0 = _mixed(mixed[0].parent, 0.0, "mix0")
+    _, out, manifest = built_view
+    assert manifest["counts"] == m0["counts"]
+    for s in SPLITS:
+        plain, _ = _split_arrays(out, manifest, s)
+        mix, _ = _split_arrays(out0, m0, s)
+        assert set(mix) == set(SCHEMA) | {"source", "visited", "n_visited", "policy", "start",
+                                          "step"}
+        for k in SCHEMA:
+            np.testing.assert_array_equal(plain[k], mix[k], err_msg=f"{s}/{k}")
+
+
+def test_mixed_refuses_held_out_rooms_and_sample_split(tmp_path, mixed):
+    import json
+
+    from nbv.dataset import build_mixed_dataset, gather_onpolicy
+
+    samples, onpolicy, _, _ = mixed
+    rounds = json.loads((onpolicy / "rounds.json").read_text())
+    rounds["rounds"][0]["files"]["room_x"] = rounds["rounds"][0]["files"]["room_a"]
+    bad = tmp_path / "bad"
+    shutil.copytree(onpolicy, bad)
+    (bad / "rounds.json").write_text(json.dumps(rounds))
+    with pytest.raises(ConfigError, match="onpolicy.rooms: 'room_x'"):
+        gather_onpolicy(bad, ROOMS, 12, exclude_rooms=("room_x",))
+    with pytest.raises(ConfigError, match="onpolicy.rooms: 'room_x'.*not a training room"):
+        gather_onpolicy(bad, ROOMS, 12)
+    cfg = params_section("dataset", train_rooms=list(ROOMS), split_by="sample")
+    with pytest.raises(ConfigError, match="dataset.split_by: 'sample'"):
+        build_mixed_dataset(samples, onpolicy, tmp_path / "x", cfg, 0.5, 2020, 5.5)
+
+
+def test_mixed_rounds_aggregate_without_repeating_a_state(tmp_path, mixed):
+    """Two rounds that reached the same states (the same synthetic draw): the second
+    round's files add its policies but no sample; each state enters once."""
+    from nbv.dataset import gather_onpolicy
+
+    from .fixtures_samples import write_onpolicy_tree
+
+    samples = mixed[0]
+    arrays = {r: read_samples(samples / r / SAMPLES_FILE)[0] for r in ROOMS}
+    write_onpolicy_tree(tmp_path / "one", arrays, ("r1",))
+    write_onpolicy_tree(tmp_path / "same", arrays, ("r1", "r2"), seeds=(0, 0))
+    write_onpolicy_tree(tmp_path / "new", arrays, ("r1", "r2"))
+    one, same, new = (gather_onpolicy(tmp_path / n, ROOMS, 12) for n in ("one", "same", "new"))
+    assert same.rounds == ("r1", "r2") and len(same.policies) == 4
+    assert len(same) == len(one) and same.duplicates_dropped == len(one)
+    assert len(new) > len(one)  # another draw: new states
+    keys = set(zip(new.room.tolist(), new.arrays["view"].tolist(),
+                   map(bytes, new.arrays["visited"])))
+    assert len(keys) == len(new)
+    assert set(new.arrays["policy"][new.file >= len(ROOMS)].tolist()) <= {2, 3}  # r2's
+
+
+def test_docs_cover_the_onpolicy_arrays_and_attribute(mixed):
+    import h5py
+
+    from nbv.shards import ATTRS, ONPOLICY_ATTRS, ONPOLICY_FIELDS
+
+    from .test_shards import DOC, _doc_rows
+
+    _, _, out, manifest = mixed
+    rows = _doc_rows()
+    with h5py.File(out / manifest["shards"]["train"][0]) as f:
+        keys, attrs = set(f), set(f.attrs)
+    assert keys == set(SCHEMA) | set(ONPOLICY_FIELDS)
+    assert attrs == set(ATTRS) | set(ONPOLICY_ATTRS)
+    for k, fld in ONPOLICY_FIELDS.items():
+        assert k in rows, f"{k} not documented in {DOC}"
+        shape, dtype, unit = rows[k][:3]
+        want = "(N, ceil(n_views / 8))" if fld.shape == (-1,) else \
+            f"({', '.join(['N', *map(str, fld.shape)])})".replace(",)", ")")
+        assert shape.replace(",)", ")") == want, (k, shape)
+        assert dtype == np.dtype(fld.dtype).name and unit == fld.unit, (k, dtype, unit)
+    assert "policies" in rows and "nbv-onpolicy/1" in DOC.read_text()

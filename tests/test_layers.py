@@ -15,15 +15,16 @@ LAYERS = {
     1: ["nbv.config_data", "nbv.config"],
     2: ["nbv.views", "nbv.scenefile", "nbv.scenes", "nbv.procedural", "nbv.render"],
     3: ["nbv.volume", "nbv.utility", "nbv.oracle", "nbv.room_volume"],
-    4: ["nbv.frames", "nbv.samplefile", "nbv.samples", "nbv.shards", "nbv.dataset",
-        "nbv.inputs"],
+    4: ["nbv.frames", "nbv.samplefile", "nbv.samples", "nbv.onpolicyfile", "nbv.shards",
+        "nbv.dataset", "nbv.inputs"],
     5: ["nbv.nets", "nbv.resnet", "nbv.checkpoint", "nbv.train", "nbv.evaluate"],
     6: ["nbv.explore_room", "nbv.strategies", "nbv.explore", "nbv.explore_report",
-        "nbv.compare"],
+        "nbv.compare", "nbv.onpolicy"],
     7: ["nbv.cli", "nbv.inspect_cmd", "nbv.viz"],
     8: ["stages", "stages._common", "stages.scenes", "stages.render", "stages.samples",
         "stages.dataset", "stages.train", "stages.evaluate", "stages.explore",
-        "stages.compare"],
+        "stages.compare", "stages.onpolicy_start", "stages.onpolicy", "stages.dataset_onpolicy",
+        "stages.train_onpolicy"],
 }
 LAYER_OF = {m: k for k, ms in LAYERS.items() for m in ms}
 LEAVES = ["nbv.camera", "nbv.names", "nbv.io", "nbv.runner"]

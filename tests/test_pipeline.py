@@ -57,6 +57,8 @@ def project(tmp_path_factory):
     p["explore"].update(rooms=["morse"], starts=[0, 7], steps=20, early_step=5)
     p["train"].update(models=["CNN2D", "MLP5D"], epochs=1, max_train_samples=200,
                       max_val_samples=100)
+    p["onpolicy"].update(first_policies=["OracleDepth2", "CNN2D"], model="CNN2D", starts=6,
+                         steps=30)
     (work / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
     _run(["git", "init", "-q"], work)
     _run(["dvc", "init", "-q"], work)
@@ -87,6 +89,16 @@ def test_repro_writes_every_room(project):
     explored = (project / "eval" / "exploration" / "coverage.csv").read_text()
     assert "OracleDepth2" in explored and "CNN2D" in explored
     assert (project / "eval" / "exploration" / "findings.md").is_file()
+    # on-policy round r1: runs in the training room, the mixed dataset, the model
+    rounds = json.loads((project / "data" / "onpolicy" / "r1" / "rounds.json").read_text())
+    assert rounds["rounds"][0]["policies"] == ["OracleDepth2", "CNN2D@r0"]
+    assert list(rounds["rounds"][0]["files"]) == ["room_000"]
+    mixed = json.loads((project / "metrics" / "dataset_onpolicy" / "r1.json").read_text())
+    assert mixed["onpolicy"]["counts"]["train"]["onpolicy"] > 0
+    assert mixed["shared"]["views_train_val"] == 0 and mixed["shared"]["views_train_test"] == 0
+    assert (project / "models_onpolicy" / "r1" / "CNN2D" / "model.pt").is_file()
+    assert (project / "models_onpolicy" / "r0" / "CNN2D" / "model.pt").read_bytes() == \
+        (project / "models" / "CNN2D" / "model.pt").read_bytes()
     assert _changed_stages(project) == []
 
 
@@ -184,15 +196,15 @@ def test_killed_repro_resumes_to_the_uninterrupted_result(project, second_projec
 
 
 def test_render_param_reruns_render_and_what_reads_it(project):
-    """A render parameter: both renders, both rooms' samples (they read the renders)
-    and ``explore`` (it reads the renders folder); never the scenes. The samples come
+    """A render parameter: both renders, both rooms' samples (they read the renders),
+    ``explore`` and ``onpolicy@r1`` (they read the renders folder); never the scenes. The samples come
     out byte for byte the same, so neither the dataset nor any model is rebuilt."""
     p = yaml.safe_load((project / "params.yaml").read_text())
     p["render"]["compression"] = "lzf"
     (project / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
     assert _changed_stages(project) == ["render@morse", "render@room_000"]
     out = _run(["dvc", "repro"], project)
-    assert _ran_stages(out) == ["explore", "render@morse", "render@room_000",
+    assert _ran_stages(out) == ["explore", "onpolicy@r1", "render@morse", "render@room_000",
                                 "samples@morse", "samples@room_000"]
     assert "Stage 'dataset' didn't change, skipping" in out
     assert "Stage 'train@CNN2D' didn't change, skipping" in out
@@ -209,10 +221,11 @@ def _ran_stages(out: str) -> list[str]:
 
 def test_adding_a_room_runs_its_stages_and_the_whole_dataset_readers(project):
     """A room that is in ``rooms`` but not in ``dataset.train_rooms``: its own three
-    stages run, and so do the three stages that read whole folders (``dataset`` and
-    ``evaluate`` read data/samples, ``explore`` data/scenes, data/renders and
-    data/samples), because those folders changed. The dataset they write is the same
-    (the new room is not a training room), so no model is retrained."""
+    stages run, and so do the stages that read whole folders (``dataset``,
+    ``dataset_onpolicy@r1`` and ``evaluate`` read data/samples, ``explore`` and
+    ``onpolicy@r1`` data/scenes, data/renders and data/samples), because those folders
+    changed. What they write is the same (the new room is not a training room), so no
+    model is retrained."""
     p = yaml.safe_load((project / "params.yaml").read_text())
     p["scenes"]["procedural_rooms"]["room_009"] = {"seed": 9, "shape": "L"}
     p["rooms"].append("room_009")
@@ -220,9 +233,11 @@ def test_adding_a_room_runs_its_stages_and_the_whole_dataset_readers(project):
     assert _changed_stages(project) == ["render@room_009", "samples@room_009",
                                         "scenes_procedural@room_009"]
     out = _run(["dvc", "repro"], project)
-    assert _ran_stages(out) == ["dataset", "evaluate", "explore", "render@room_009",
-                                "samples@room_009", "scenes_procedural@room_009"]
+    assert _ran_stages(out) == ["dataset", "dataset_onpolicy@r1", "evaluate", "explore",
+                                "onpolicy@r1", "render@room_009", "samples@room_009",
+                                "scenes_procedural@room_009"]
     assert "Stage 'train@CNN2D' didn't change, skipping" in out
+    assert "Stage 'train_onpolicy@r1' didn't change, skipping" in out
     assert _changed_stages(project) == []
 
 

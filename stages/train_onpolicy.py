@@ -1,0 +1,42 @@
+"""DVC stage ``train_onpolicy@<round>``: ``onpolicy.model`` trained on the round's mixed
+dataset with the ``train`` section's recipe and the same seed as the paper-recipe model
+of that name -> ``<out>/<model>/`` (model.pt, history.csv, metrics.json): the policy of
+the next round, and the on-policy model to compare with ``models/<model>``."""
+
+from __future__ import annotations
+
+import sys
+
+from nbv.checkpoint import model_seed
+from nbv.config import load_params
+from nbv.inputs import open_split
+from nbv.io import atomic_dir
+from nbv.train import train_model
+from stages._common import exit_on, stage_args
+
+
+def main(argv=None) -> None:
+    args, params = stage_args(__doc__, argv, load_params,
+                              round="round name (a key of onpolicy.rounds)",
+                              dataset="the round's mixed dataset folder (train/, val/)",
+                              out="output folder of the round's models")
+    model, cfg = params.onpolicy.model, params.train
+    if args.round not in params.onpolicy.rounds:
+        sys.exit(f"error: --round {args.round!r} is not in onpolicy.rounds "
+                 f"({', '.join(params.onpolicy.rounds)})")
+    import torch
+
+    if cfg.num_threads:
+        torch.set_num_threads(cfg.num_threads)
+    with exit_on(ValueError, OSError):  # ConfigError and shard errors included
+        train = open_split(args.dataset, "train", model, params.base.depth_max_m)
+        val = open_split(args.dataset, "val", model, params.base.depth_max_m)
+        with atomic_dir(args.out) as tmp:
+            m = train_model(model, train, val, cfg, tmp / model, model_seed(params.base.seed, model))
+    print(f"{model} ({args.round}): best epoch {m['best_epoch']}/{m['epochs']}, val acc "
+          f"{m['val_acc']:.3f} ({m['n_train']} train / {m['n_val']} val samples, "
+          f"{m['train_samples_per_s']:.0f} samples/s, {m['seconds']:.0f} s) -> {args.out}")
+
+
+if __name__ == "__main__":
+    main()

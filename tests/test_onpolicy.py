@@ -1,0 +1,271 @@
+"""On-policy samples (nbv.onpolicy): states of real runs, labelled and recomputable.
+
+The fixture is the procedural room_000 (a training room) rendered at 80 x 60 pixels on
+the default 642-view sphere, observed at pixel stride 1; learned policies are randomly
+initialised CNN5D networks written as real checkpoints (plumbing, not behaviour).
+"""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from nbv.config import ConfigError, Onpolicy, from_dict, load_params
+from nbv.explore import run_episode
+from nbv.explore_room import make_room
+from nbv.onpolicy import collect_room, collect_round, round_starts
+from nbv.onpolicyfile import (
+    ONPOLICY_SCHEMA,
+    OnpolicyError,
+    mask_bytes,
+    pack_views,
+    read_onpolicy,
+    read_rounds,
+    start_rounds,
+    unpack_views,
+    write_onpolicy,
+)
+from nbv.oracle import label_from_gains
+from nbv.render import render_views
+from nbv.room_volume import observe_room
+from nbv.samples import reference_sample, view_inputs
+from nbv.scenes import build_scene
+from nbv.strategies import build_strategies
+from nbv.utility import utility_input
+from nbv.views import make_view_graph
+from nbv.volume import make_grid, sphere_free_voxels
+
+from .conftest import write_params
+from .test_explore import write_random_checkpoint
+
+SEED = 2020
+STEPS = 24
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_torch_thread():
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)
+
+
+@pytest.fixture(scope="module")
+def fx(params, small_camera):
+    scene = build_scene("room_000", params)
+    g = make_view_graph(scene.centre_m)
+    depth = render_views(scene.mesh, g.T_world_cam, small_camera, 0.1, 5.5)
+    grid = make_grid(scene.mesh.bounds, scene.centre_m, 0.2, 5.5, small_camera, 0.05)
+    sphere = sphere_free_voxels(grid, scene.centre_m, 0.2, 0.05)
+    obs = observe_room(grid, depth, g.T_world_cam, small_camera, 5.5, 1, sphere)
+    room = make_room("room_000", depth, g, small_camera, obs, 5.5, scene.centre_m)
+    return dict(room=room, depth=depth, graph=g, grid=grid, sphere=sphere, camera=small_camera)
+
+
+@pytest.fixture(scope="module")
+def models_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("models")
+    write_random_checkpoint(d / "CNN5D", "CNN5D", seed=3)
+    return d
+
+
+@pytest.fixture(scope="module")
+def collected(fx, models_dir, params):
+    names = ["OracleDepth2", "CNN5D"]
+    strategies, skipped = build_strategies(names, params.explore, models_dir)
+    assert not skipped
+    labels = ["OracleDepth2", "CNN5D@r0"]
+    starts = round_starts(fx["room"].n_views, 2, SEED, "room_000", "r1")
+    arrays, summary = collect_room(fx["room"], strategies, labels, starts, STEPS, SEED, "first")
+    return dict(arrays=arrays, summary=summary, strategies=strategies, labels=labels,
+                starts=starts)
+
+
+def test_mask_packing():
+    assert mask_bytes(642) == 81 and mask_bytes(42) == 6 and mask_bytes(8) == 1
+    views = [0, 7, 8, 300, 641]
+    m = pack_views(views, 642)
+    assert m.dtype == np.uint8 and m.shape == (81,)
+    assert m[0] == 0b10000001 and m[1] == 1 and m[80] == 0b10  # view v = bit v % 8 of byte v // 8
+    assert unpack_views(m, 642).tolist() == views
+    full = pack_views(range(151), 642)  # a 150-step run's worth
+    assert unpack_views(full, 642).tolist() == list(range(151))
+
+
+def test_starts_are_seeded_per_room_and_round():
+    a = round_starts(642, 8, SEED, "room_000", "r1")
+    assert a.tolist() == round_starts(642, 8, SEED, "room_000", "r1").tolist()
+    assert len(set(a.tolist())) == 8 and list(a) == sorted(a) and a.max() < 642
+    assert a.tolist() != round_starts(642, 8, SEED, "room_001", "r1").tolist()
+    assert a.tolist() != round_starts(642, 8, SEED, "room_000", "r2").tolist()
+    with pytest.raises(ConfigError, match="onpolicy.starts: 50 start views"):
+        round_starts(42, 50, SEED, "room_000", "r1")
+
+
+def test_every_decision_state_is_kept_once(collected):
+    a, s = collected["arrays"], collected["summary"]
+    n_views = 642
+    keys = set(zip(a["view"].tolist(), map(bytes, a["visited"])))
+    assert len(keys) == len(a["view"]) == s["states"]
+    bits = np.unpackbits(a["visited"], axis=1, count=n_views, bitorder="little")
+    assert (bits.sum(axis=1) == a["n_visited"]).all()
+    assert bits[np.arange(len(bits)), a["view"]].all()  # the current view is integrated
+    assert (a["n_visited"] <= a["step"] + 1).all()  # a revisit integrates nothing new
+    # each start's first state (the start view alone) is kept once: both policies share it
+    first = a["step"] == 0
+    assert sorted(a["start"][first].tolist()) == sorted(collected["starts"].tolist())
+    assert (a["n_visited"][first] == 1).all() and (a["policy"][first] == 0).all()
+    for name in collected["labels"]:
+        p = s["policies"][name]
+        assert p["runs"] == 2 and p["decisions"] == 2 * STEPS
+        assert 0 <= p["onpolicy_accuracy"] <= 1 and 0 <= p["revisit_share"] <= 1
+    assert s["policies"]["OracleDepth2"]["onpolicy_accuracy"] == 1.0  # the expert is its label
+    assert sum(p["states_kept"] for p in s["policies"].values()) == s["states"]
+
+
+def test_a_stored_state_recomputes_from_its_provenance(fx, collected):
+    """From the mask alone (the depth frames integrated from scratch,
+    ``nbv.samples.reference_sample``): the same gains, label, ties, utility map and
+    input; the depth inputs are the samples stage's; and rerunning the run named by
+    (policy, start, seed) for ``step`` moves reaches the same view and visited set."""
+    a, room = collected["arrays"], fx["room"]
+    g = fx["graph"]
+    rows = {int(np.argmax(a["n_visited"]))}  # the longest history
+    for p in (0, 1):
+        mine = np.flatnonzero(a["policy"] == p)
+        rows |= {int(mine[len(mine) // 2]), int(mine[-1])}
+    inputs = view_inputs(fx["depth"], fx["camera"])
+    for i in sorted(rows):
+        v = int(a["view"][i])
+        visited = unpack_views(a["visited"][i], room.n_views)
+        history = [int(x) for x in visited if x != v]
+        umap, gains = reference_sample(fx["depth"], g.T_world_cam, fx["camera"], fx["grid"],
+                                       fx["sphere"], g.move, g.move2, v, history, 5.5, 1)
+        np.testing.assert_array_equal(a["gains"][i], gains, err_msg=f"row {i}")
+        label, n_tied, all_zero = label_from_gains(gains, "first")
+        assert (a["label"][i], a["n_tied"][i], a["all_zero"][i]) == (label, n_tied, all_zero)
+        np.testing.assert_array_equal(a["utility_map"][i], umap)
+        np.testing.assert_array_equal(a["utility"][i], utility_input(umap))
+        np.testing.assert_array_equal(a["depth"][v], inputs["depth"][v])
+        np.testing.assert_array_equal(a["scaled_depth"][v], inputs["scaled_depth"][v])
+        # the run itself
+        strategy = collected["strategies"][int(a["policy"][i])]
+        ep = run_episode(room, strategy, int(a["start"][i]), STEPS, SEED)
+        t = int(a["step"][i])
+        assert int(ep.views[t]) == v and int(ep.moves[t + 1]) == int(a["action"][i])
+        assert sorted(set(ep.views[:t + 1].tolist())) == visited.tolist()
+    assert len(rows) >= 4 and a["n_visited"].max() > 10
+
+
+def test_file_roundtrip_and_errors(tmp_path, collected):
+    a = collected["arrays"]
+    attrs = {"room": "room_000", "round": "r1", "policies": collected["labels"], "seed": SEED,
+             "steps": STEPS, "n_views": 642, "depth_max_m": 5.5, "tie_break": "first",
+             "params_hash": "x"}
+    path = tmp_path / "onpolicy.h5"
+    write_onpolicy(path, a, attrs)
+    back, got = read_onpolicy(path)
+    assert set(back) == set(a)
+    for k in a:
+        np.testing.assert_array_equal(back[k], a[k], err_msg=k)
+    assert got["policies"] == collected["labels"] and got["schema"] == ONPOLICY_SCHEMA
+    with pytest.raises(OnpolicyError, match="nowhere.h5: on-policy samples file not found"):
+        read_onpolicy(tmp_path / "nowhere.h5")
+    cut = tmp_path / "cut.h5"
+    cut.write_bytes(path.read_bytes()[:4000])
+    with pytest.raises(OnpolicyError, match="cut.h5: unreadable or truncated"):
+        read_onpolicy(cut)
+
+
+# --------------------------------------------------------------------------- #
+# Parameters: held-out rooms are refused, naming the key
+# --------------------------------------------------------------------------- #
+@pytest.mark.parametrize("mutate, message", [
+    (lambda p: p["onpolicy"].update(rooms=["room_000", "room_003"]),
+     "onpolicy.rooms: 'room_003' is an exploration room"),
+    (lambda p: (p["evaluate"].update(unseen_rooms=["room_003", "room_002"]),
+                p["dataset"].update(train_rooms=["room_000", "room_001"]),
+                p["onpolicy"].update(rooms=["room_000", "room_002"])),
+     "onpolicy.rooms: 'room_002' is an unseen room"),
+    (lambda p: (p["onpolicy"].update(rooms=["room_000"]),
+                p["dataset"].update(train_rooms=["room_001", "room_002"])),
+     "onpolicy.rooms: 'room_000' is not a training room"),
+    (lambda p: p["onpolicy"].update(first_policies=["OracleDepth2", "CNN9D"]),
+     "onpolicy.first_policies: 'CNN9D' cannot be a policy"),
+    (lambda p: p["onpolicy"].update(first_policies=["CombGain"]),
+     "onpolicy.first_policies: 'CombGain' cannot be a policy"),
+    (lambda p: (p["onpolicy"].update(first_policies=["CNN2D"]),
+                p["train"].update(models=["CNN5D"])),
+     "onpolicy.first_policies: 'CNN2D' is not trained"),
+    (lambda p: p["onpolicy"].update(model="MLP5D"), "onpolicy.model: expected a CNN model"),
+    (lambda p: p["onpolicy"].update(rounds={"r1": "r0", "r3": "r2"}),
+     "onpolicy.rounds.r3: must name the round before it, 'r1'"),
+    (lambda p: p["onpolicy"].update(rounds={"r0": "r0"}), "onpolicy.rounds.r0"),
+    (lambda p: p["onpolicy"].update(rounds={}), "onpolicy.rounds: list at least one"),
+    (lambda p: p["onpolicy"].update(share=1.5), "onpolicy.share: must be in [0, 1]"),
+    (lambda p: p["onpolicy"].update(starts=0), "onpolicy.starts: must be >= 1"),
+    (lambda p: p["onpolicy"].update(colour="red"), "onpolicy.colour: unknown key"),
+])
+def test_bad_onpolicy_params_name_the_key(tmp_path, mutate, message):
+    with pytest.raises(ConfigError) as info:
+        load_params(write_params(tmp_path, mutate))
+    assert message in str(info.value)
+
+
+def test_defaults_and_policies_per_round(params):
+    cfg = params.onpolicy
+    assert params.onpolicy_rooms == params.dataset.train_rooms
+    assert not set(params.onpolicy_rooms) & set(params.explore.rooms)
+    assert list(cfg.rounds) == ["r1"] and cfg.rounds["r1"] == "r0"
+    two = dataclasses.replace(cfg, rounds={"r1": "r0", "r2": "r1"})
+    assert two.policies("r1") == cfg.first_policies and two.policies("r2") == (cfg.model,)
+    raw = dataclasses.asdict(cfg)
+    assert from_dict(Onpolicy, raw, "onpolicy") == cfg
+
+
+def test_the_round_refuses_held_out_rooms_itself(tmp_path, params):
+    """Even with parameters that skipped the file's checks (built in code), the library
+    refuses an exploration room before touching any file."""
+    bad = dataclasses.replace(params, onpolicy=dataclasses.replace(
+        params.onpolicy, rooms=("room_000", "morse")))
+    with pytest.raises(ConfigError, match="onpolicy.rooms: 'morse' is an exploration room"):
+        collect_round("r1", tmp_path, tmp_path, tmp_path, tmp_path, tmp_path, tmp_path / "o",
+                      bad)
+    assert not (tmp_path / "o").exists()
+
+
+# --------------------------------------------------------------------------- #
+# Rounds: r0, then rounds that aggregate
+# --------------------------------------------------------------------------- #
+def test_rounds_aggregate(tmp_path, fx, models_dir, params, monkeypatch):
+    """r0 copies the first round's models; r1 runs OracleDepth2 and CNN5D@r0; r2 runs
+    the model of models_onpolicy/r1 and keeps r1's files."""
+    import nbv.onpolicy as onpolicy
+
+    monkeypatch.setattr(onpolicy, "load_room", lambda name, *a, **k: fx["room"])
+    cfg = dataclasses.replace(params.onpolicy, rooms=("room_000",), starts=1, steps=6,
+                              rounds={"r1": "r0", "r2": "r1"})
+    p = dataclasses.replace(params, onpolicy=cfg)
+    assert start_rounds(models_dir, cfg.first_policies, tmp_path / "m0", tmp_path / "d0") == [
+        "CNN5D"]
+    assert (tmp_path / "m0" / "CNN5D" / "model.pt").is_file()
+    assert read_rounds(tmp_path / "d0") == {"rounds": []}
+    s1 = collect_round("r1", tmp_path / "d0", tmp_path / "m0", "s", "r", "x", tmp_path / "d1", p)
+    assert s1["policies"] == ["OracleDepth2", "CNN5D@r0"]
+    write_random_checkpoint(tmp_path / "m1" / "CNN5D", "CNN5D", seed=9)
+    with pytest.raises(ConfigError, match=r"onpolicy.rounds.r2: .*d0 holds rounds \[\], "
+                                          r"expected \['r1'\]"):
+        collect_round("r2", tmp_path / "d0", tmp_path / "m1", "s", "r", "x", tmp_path / "d2", p)
+    s2 = collect_round("r2", tmp_path / "d1", tmp_path / "m1", "s", "r", "x", tmp_path / "d2", p)
+    assert s2["policies"] == ["CNN5D@r1"]
+    rounds = read_rounds(tmp_path / "d2")
+    assert [r["round"] for r in rounds["rounds"]] == ["r1", "r2"]
+    r1 = tmp_path / "d1" / rounds["rounds"][0]["files"]["room_000"]
+    assert (tmp_path / "d2" / rounds["rounds"][0]["files"]["room_000"]).read_bytes() == \
+        r1.read_bytes()
+    a2, attrs = read_onpolicy(tmp_path / "d2" / rounds["rounds"][1]["files"]["room_000"])
+    assert attrs["round"] == "r2" and attrs["policies"] == ["CNN5D@r1"]
+    assert len(a2["view"]) <= 6 and json.loads(
+        (tmp_path / "d2" / "r2" / "summary.json").read_text())["round"] == "r2"
