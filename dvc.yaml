@@ -261,10 +261,12 @@ stages:
       - samples.pixel_stride
       - samples.free_margin_m
       - samples.max_grid_voxels
+      - samples.tie_break
       - train.mlp_weights_path
       - explore
     outs:
       - eval/exploration/coverage.csv
+      - eval/exploration/decisions.csv
       - eval/exploration/curves.vl.json:
           cache: false
       - eval/exploration/timing.md:

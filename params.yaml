@@ -103,3 +103,5 @@ explore:                     # the exploration benchmark (docs/exploration.md)
   close_margin: 0.02         # findings: final coverages this close count as "close"
   approach_ratio: 0.9        # findings: "approaches OracleDepth2" = at least 90% of its final
   jobs: 1                    # worker processes over (room, start) runs; 1 = in-process
+  revisits: allow            # allow (the paper's protocol) | avoid: prefer moves to unvisited views
+  ours: null                 # quality metrics: our model vs CNN5D; null = best learned but CNN5D

@@ -202,6 +202,15 @@ class Explore:
     jobs: int
     """Worker processes over (room, start) runs (fork); 1 = in-process. Results do not
     depend on it; decision timings are only comparable at 1."""
+    revisits: Literal["allow", "avoid"]
+    """The revisit rule, applied to every strategy alike: ``allow`` = take the
+    best-scored existing move (the paper's protocol); ``avoid`` = the best-scored
+    existing move to a view not visited yet, the best existing move when all are
+    visited."""
+    ours: str | None
+    """The model the ``quality`` metrics compare with the paper-recipe CNN5D (a model
+    of ``strategies``); null = the learned model other than CNN5D with the highest
+    mean final coverage in this run (chosen on the same runs it is then compared on)."""
 
     def validate(self, key: str) -> None:
         if not self.rooms:
@@ -236,6 +245,15 @@ class Explore:
                               f"got {self.combgain_cnn_weight}")
         if not 0 < self.approach_ratio <= 1:
             raise ConfigError(f"{key}.approach_ratio: must be in (0, 1], got {self.approach_ratio}")
+        if self.ours is not None:
+            if self.ours not in MODELS:
+                raise ConfigError(f"{key}.ours: {self.ours!r} is not a model (known: "
+                                  f"{', '.join(MODELS)}) or null")
+            if self.ours == "CNN5D":
+                raise ConfigError(f"{key}.ours: CNN5D is the paper-recipe model ours is "
+                                  "compared with; name another model or null")
+            if self.ours not in self.strategies:
+                raise ConfigError(f"{key}.ours: {self.ours!r} is not in {key}.strategies")
 
 
 @dataclass(frozen=True)

@@ -4,13 +4,28 @@ A run starts at view ``start`` and makes ``steps`` moves:
 
 * step 0: integrate the start view's depth; ``coverage[0]`` is the coverage after it;
 * step t = 1..steps: ask the strategy for its scores at view v_{t-1} (timed: utility
-  map and scores, ``decision_ms[t-1]``), take the best-ranked direction whose move
-  exists (``nbv.views``; ranking ties go to the first of up, down, left, right), move
-  to v_t, integrate v_t's depth; ``coverage[t]`` is the coverage after v_0..v_t.
+  map and scores, ``decision_ms[t-1]``), take a direction by the revisit rule
+  (``choose_move``), move to v_t, integrate v_t's depth; ``coverage[t]`` is the
+  coverage after v_0..v_t.
 
-So a run has ``steps + 1`` coverage values and ``steps`` decisions. ``fallback[t]`` is
-True when move t was not the strategy's first choice (that direction had no move);
-``moves[t]`` is the direction index of move t (-1 at step 0).
+The revisit rule (``explore.revisits``) is applied here, to every strategy alike: a
+strategy only scores the four directions. ``allow`` (the paper's protocol, the
+default) takes the best-ranked direction whose move exists (ranking ties go to the
+first of up, down, left, right); ``avoid`` takes the best-ranked one whose move leads
+to a view not visited yet, and the ``allow`` choice when every existing move leads to
+a visited view.
+
+So a run has ``steps + 1`` coverage values and ``steps`` decisions. ``moves[t]`` is the
+direction index of move t (-1 at step 0); ``choice[t]`` is the strategy's own choice
+at that decision, the ``allow`` one (it differs from ``moves[t]`` only under
+``avoid``); ``fallback[t]`` is True when ``choice[t]`` was not the strategy's
+top-scored direction (that direction had no move).
+
+Diagnostics (docs/exploration.md): at the state of every decision the simulator also
+computes OracleDepth2's four gains (``od2_gains[t]``, the label's definition, from the
+precomputed frame observations; timed apart from the decision, ``label_ms[t-1]``), so
+the strategy's choice can be compared with the label it was trained to imitate
+(``label_agreement``). ``revisit_mask`` and ``first_cycle`` read the views.
 
 State: the dense flat uint8 state of ``nbv.volume`` (unknown / free / occupied),
 updated with each visited view's precomputed observation (``FrameObservations``) by
@@ -39,7 +54,8 @@ import numpy as np
 from .config import ConfigError
 from .explore_room import ExploreError, ExploreRoom
 from .names import DIRECTIONS
-from .strategies import Strategy
+from .oracle import NO_GAIN, label_from_gains
+from .strategies import OracleDepth, Strategy
 from .views import NO_MOVE
 from .volume import empty_state
 
@@ -70,21 +86,36 @@ class Simulator:
         return self.covered / n if n else 0.0
 
 
-def choose_move(scores: np.ndarray, moves: np.ndarray) -> tuple[int, int]:
+REVISITS = ("allow", "avoid")
+
+
+def choose_move(scores: np.ndarray, moves: np.ndarray,
+                visited: np.ndarray | None = None) -> tuple[int, int]:
     """(direction, rank) of the best-scored direction whose move exists: directions
-    ranked by score, ties to the first of up, down, left, right; rank 0 = first choice."""
+    ranked by score, ties to the first of up, down, left, right; rank 0 = the
+    top-scored direction. With ``visited`` (the ``avoid`` rule; (V,) bool of the views
+    visited so far) the best-ranked existing move to an unvisited view, and the best
+    existing move when every existing move leads to a visited view."""
     s = np.asarray(scores, dtype=np.float64)
     assert s.shape == (4,) and np.isfinite(s).all(), s
-    for rank, m in enumerate(np.argsort(-s, kind="stable")):
-        if moves[m] != NO_MOVE:
-            return int(m), rank
-    raise ExploreError("a view without any move: the view graph is broken")
+    ranked = [(rank, int(m)) for rank, m in enumerate(np.argsort(-s, kind="stable"))
+              if moves[m] != NO_MOVE]
+    if not ranked:
+        raise ExploreError("a view without any move: the view graph is broken")
+    if visited is not None:
+        for rank, m in ranked:
+            if not visited[moves[m]]:
+                return m, rank
+    rank, m = ranked[0]
+    return m, rank
 
 
 @dataclass(frozen=True)
 class Episode:
-    """One run: (steps + 1) views, moves (-1 at step 0), fallbacks and coverages, and
-    the ``steps`` decision times in milliseconds (module docstring)."""
+    """One run: (steps + 1) views, moves and the strategy's own choices (-1 at step 0),
+    fallbacks, coverages and OracleDepth2's gains at each decision's state (row 0:
+    -1), the ``steps`` decision times and label times in milliseconds, and the revisit
+    rule it ran under (module docstring)."""
 
     strategy: str
     room: str
@@ -94,6 +125,10 @@ class Episode:
     fallback: np.ndarray
     coverage: np.ndarray
     decision_ms: np.ndarray
+    choice: np.ndarray
+    od2_gains: np.ndarray
+    label_ms: np.ndarray
+    revisits: str
 
     @property
     def final(self) -> float:
@@ -102,6 +137,68 @@ class Episode:
     @property
     def auc(self) -> float:
         return float(self.coverage.mean())
+
+    @property
+    def revisit(self) -> np.ndarray:
+        """(steps + 1,) bool: step t reached a view visited before (``revisit_mask``)."""
+        return revisit_mask(self.views)
+
+
+# --------------------------------------------------------------------------- #
+# Diagnostics of one run
+# --------------------------------------------------------------------------- #
+def revisit_mask(views) -> np.ndarray:
+    """(n,) bool: ``views[t]`` already occurs in ``views[:t]`` (False at t = 0)."""
+    v = np.asarray(views)
+    out = np.ones(len(v), dtype=bool)
+    out[np.unique(v, return_index=True)[1]] = False
+    return out
+
+
+def first_cycle(views) -> tuple[int, int] | None:
+    """(s, t) of the first step t whose state equals the state of an earlier step s,
+    or None. The state after step t is (``views[t]``, the set of views visited up to
+    t): two steps share it when they are at the same view and no view was visited for
+    the first time in between. A strategy whose scores depend only on the view and the
+    voxel state (every strategy but Random) then repeats the moves s+1..t for ever:
+    from step s on the run adds no view and no coverage (locked in a cycle of length
+    t - s)."""
+    v = np.asarray(views)
+    distinct = np.cumsum(~revisit_mask(v))
+    seen: dict[tuple[int, int], int] = {}
+    for t in range(len(v)):
+        key = (int(v[t]), int(distinct[t]))
+        if key in seen:
+            return seen[key], t
+        seen[key] = t
+    return None
+
+
+def label_agreement(gains: np.ndarray, choice: np.ndarray,
+                    tie_break: str = "first") -> tuple[np.ndarray, np.ndarray]:
+    """(agrees, informative), (n,) bool each, for (n, 4) OracleDepth2 gains (-1 = no
+    move) and (n,) chosen directions: informative = some existing gain is above 0 (the
+    dataset drops the other, ``all_zero``, samples, so no model is taught there);
+    agrees = informative and the choice is the label (``nbv.oracle.label_from_gains``:
+    ties to the first of up, down, left, right, ``samples.tie_break: first``; with
+    ``random`` any of the tied best directions agrees, as any could be the label)."""
+    g = np.asarray(gains)
+    c = np.asarray(choice)
+    assert g.ndim == 2 and g.shape[1] == 4 and c.shape == (len(g),), (g.shape, c.shape)
+    agrees = np.zeros(len(g), dtype=bool)
+    informative = np.zeros(len(g), dtype=bool)
+    for i, row in enumerate(g):
+        label, _, all_zero = label_from_gains(row, "first")
+        informative[i] = not all_zero
+        if all_zero:
+            continue
+        if tie_break == "first":
+            agrees[i] = c[i] == label
+        elif tie_break == "random":
+            agrees[i] = row[c[i]] == row[label]
+        else:
+            raise ValueError(f"samples.tie_break: unknown {tie_break!r}")
+    return agrees, informative
 
 
 def check_start(room: ExploreRoom, start: int) -> None:
@@ -121,19 +218,41 @@ def check_utility_map(room: ExploreRoom, view: int, state: np.ndarray) -> None:
                            "nbv.utility.utility_map_reference")
 
 
+def check_revisits(revisits: str) -> None:
+    if revisits not in REVISITS:
+        raise ConfigError(f"explore.revisits: expected one of {list(REVISITS)}, got {revisits!r}")
+
+
+def _is_od2(strategy: Strategy) -> bool:
+    return isinstance(strategy, OracleDepth) and strategy.k == 2
+
+
 def run_episode(room: ExploreRoom, strategy: Strategy, start: int, steps: int, seed: int,
-                check: bool = True) -> Episode:
-    """One run of ``strategy`` from view ``start`` (module docstring). ``check``
-    compares the fast utility map with the dataset's at the first and last decision."""
+                check: bool = True, revisits: str = "allow",
+                labeller: OracleDepth | None = None) -> Episode:
+    """One run of ``strategy`` from view ``start`` under the revisit rule ``revisits``
+    (module docstring). ``check`` compares the fast utility map with the dataset's at
+    the first and last decision. ``labeller``: the OracleDepth2 that computes the
+    diagnostic gains (a fresh one when None; OracleDepth2's own runs reuse their
+    scores, which are those gains)."""
     check_start(room, start)
+    check_revisits(revisits)
     strategy.reset(room, start, seed)
+    own = _is_od2(strategy)
+    if not own:
+        labeller = labeller if labeller is not None else OracleDepth(2)
+        labeller.reset(room, start, seed)
     sim = Simulator(room)
     move = room.graph.move
+    avoid = revisits == "avoid"
     views = np.empty(steps + 1, dtype=np.int64)
     moves = np.full(steps + 1, -1, dtype=np.int8)
+    choice = np.full(steps + 1, -1, dtype=np.int8)
     fallback = np.zeros(steps + 1, dtype=bool)
     coverage = np.empty(steps + 1, dtype=np.float64)
+    od2 = np.full((steps + 1, 4), NO_GAIN, dtype=np.int64)
     decision_ms = np.empty(steps, dtype=np.float64)
+    label_ms = np.zeros(steps, dtype=np.float64)
     v = int(start)
     sim.visit(v)
     views[0], coverage[0] = v, sim.coverage
@@ -143,32 +262,44 @@ def run_episode(room: ExploreRoom, strategy: Strategy, start: int, steps: int, s
         t0 = time.perf_counter()
         scores = strategy.scores(v, sim.state)
         decision_ms[t - 1] = (time.perf_counter() - t0) * 1e3
-        m, rank = choose_move(scores, move[v])
+        if own:
+            od2[t] = scores
+        else:
+            t0 = time.perf_counter()
+            od2[t] = labeller.gains(v, sim.state)
+            label_ms[t - 1] = (time.perf_counter() - t0) * 1e3
+        c, rank = choose_move(scores, move[v])
+        m = choose_move(scores, move[v], sim.visited)[0] if avoid else c
         v = int(move[v, m])
         sim.visit(v)
-        views[t], moves[t], fallback[t], coverage[t] = v, m, rank > 0, sim.coverage
+        views[t], moves[t], choice[t], fallback[t], coverage[t] = v, m, c, rank > 0, sim.coverage
     return Episode(strategy=strategy.name, room=room.name, start=int(start), views=views,
-                   moves=moves, fallback=fallback, coverage=coverage, decision_ms=decision_ms)
+                   moves=moves, fallback=fallback, coverage=coverage, decision_ms=decision_ms,
+                   choice=choice, od2_gains=od2, label_ms=label_ms, revisits=revisits)
 
 
 def _run_start(shared: dict, start: int) -> list[Episode]:
-    return [run_episode(shared["room"], s, start, shared["steps"], shared["seed"])
+    return [run_episode(shared["room"], s, start, shared["steps"], shared["seed"],
+                        revisits=shared["revisits"], labeller=shared["labeller"])
             for s in shared["strategies"]]
 
 
 def run_room(room: ExploreRoom, strategies: list[Strategy], starts, steps: int, seed: int,
-             jobs: int = 1, progress: bool = False) -> list[Episode]:
-    """Every strategy from every start of one room, in (start, strategy) order. With
-    ``jobs`` > 1 the starts are spread over forked workers; the episodes are identical
-    (decision times aside)."""
+             jobs: int = 1, progress: bool = False, revisits: str = "allow") -> list[Episode]:
+    """Every strategy from every start of one room under the revisit rule ``revisits``,
+    in (start, strategy) order. With ``jobs`` > 1 the starts are spread over forked
+    workers; the episodes are identical (decision and label times aside)."""
     from tqdm import tqdm
 
     from .runner import map_chunks
 
     for s in starts:
         check_start(room, s)
+    check_revisits(revisits)
     starts = [int(s) for s in starts]
-    shared = {"room": room, "strategies": strategies, "steps": steps, "seed": seed}
+    labeller = OracleDepth(2)
+    shared = {"room": room, "strategies": strategies, "steps": steps, "seed": seed,
+              "revisits": revisits, "labeller": labeller}
     if jobs <= 1:
         out = []
         with tqdm(total=len(starts) * len(strategies), desc=f"explore {room.name}", unit="run",
@@ -176,7 +307,8 @@ def run_room(room: ExploreRoom, strategies: list[Strategy], starts, steps: int, 
             for start in starts:
                 for s in strategies:
                     bar.set_postfix_str(f"start {start} {s.name}")
-                    out.append(run_episode(room, s, start, steps, seed))
+                    out.append(run_episode(room, s, start, steps, seed, revisits=revisits,
+                                           labeller=labeller))
                     bar.update(1)
         return out
     with tqdm(total=len(starts), desc=f"explore {room.name}", unit="start",
@@ -188,9 +320,15 @@ def run_room(room: ExploreRoom, strategies: list[Strategy], starts, steps: int, 
 # --------------------------------------------------------------------------- #
 # Summaries
 # --------------------------------------------------------------------------- #
+STOCHASTIC = ("Random",)
+"""Strategies whose scores are not a function of (view, voxel state): a repeated state
+does not lock them in a cycle, so no cycle is reported for them."""
+
+
 @dataclass(frozen=True)
 class StrategySummary:
-    """One strategy over all its (room, start) runs."""
+    """One strategy over all its (room, start) runs; the diagnostics of
+    docs/exploration.md ("Revisits, cycles and on-policy accuracy")."""
 
     name: str
     runs: int
@@ -204,11 +342,39 @@ class StrategySummary:
     median_ms: float            # median decision time, all decisions
     p90_ms: float
     decisions: int
+    decision_total_s: float
+    revisit_share: float        # moves onto a view visited before / all moves
+    first_revisit_median: float | None  # median step of a run's first revisit (runs with one)
+    runs_revisiting: int
+    runs_cycling: int           # runs whose state repeats (``first_cycle``); 0 for STOCHASTIC
+    cycle_start_median: float | None    # median s of those runs
+    locked_share: float         # moves after the cycle start s / all moves
+    informative: int            # decisions at states with some OracleDepth2 gain > 0
+    agree: int                  # of those, choices equal to OracleDepth2's label
+    label_median_ms: float      # median ms of the diagnostic OracleDepth2 gains per decision
+    label_total_s: float
+
+    @property
+    def onpolicy_accuracy(self) -> float | None:
+        """Share of the informative decisions whose choice is OracleDepth2's label."""
+        return self.agree / self.informative if self.informative else None
+
+    @property
+    def all_zero_share(self) -> float:
+        """Share of the decisions at states where every OracleDepth2 gain is 0."""
+        return 1 - self.informative / self.decisions if self.decisions else 0.0
 
 
-def summarise(episodes: list[Episode], order) -> dict[str, StrategySummary]:
+def _median(values) -> float | None:
+    return float(np.median(values)) if len(values) else None
+
+
+def summarise(episodes: list[Episode], order, tie_break: str = "first"
+              ) -> dict[str, StrategySummary]:
     """Per strategy (in ``order``, those with episodes): curves, final coverage and AUC
-    (mean and standard deviation over runs), fallbacks and decision times."""
+    (mean and standard deviation over runs), fallbacks, decision times, revisits,
+    cycles and the on-policy agreement with OracleDepth2's label (``label_agreement``
+    with ``tie_break`` = ``samples.tie_break``)."""
     out = {}
     for name in order:
         eps = [e for e in episodes if e.strategy == name]
@@ -218,14 +384,68 @@ def summarise(episodes: list[Episode], order) -> dict[str, StrategySummary]:
         finals = cov[:, -1]
         aucs = cov.mean(axis=1)
         ms = np.concatenate([e.decision_ms for e in eps])
+        lms = np.concatenate([e.label_ms for e in eps])
+        rev = [e.revisit[1:] for e in eps]
+        moves = sum(len(r) for r in rev)
+        firsts = [int(np.argmax(r)) + 1 for r in rev if r.any()]
+        cycles = [] if name in STOCHASTIC else [
+            (c[0], len(e.views) - 1) for e in eps if (c := first_cycle(e.views)) is not None]
+        agree = informative = 0
+        for e in eps:
+            a, i = label_agreement(e.od2_gains[1:], e.choice[1:], tie_break)
+            agree += int(a.sum())
+            informative += int(i.sum())
         out[name] = StrategySummary(
             name=name, runs=len(eps), mean_curve=cov.mean(axis=0), std_curve=cov.std(axis=0),
             final_mean=float(finals.mean()), final_std=float(finals.std()),
             auc_mean=float(aucs.mean()), auc_std=float(aucs.std()),
             fallbacks=int(sum(int(e.fallback.sum()) for e in eps)),
             median_ms=float(np.median(ms)) if len(ms) else 0.0,
-            p90_ms=float(np.percentile(ms, 90)) if len(ms) else 0.0, decisions=int(len(ms)))
+            p90_ms=float(np.percentile(ms, 90)) if len(ms) else 0.0, decisions=int(len(ms)),
+            decision_total_s=float(ms.sum() / 1e3),
+            revisit_share=float(sum(int(r.sum()) for r in rev) / moves) if moves else 0.0,
+            first_revisit_median=_median(firsts), runs_revisiting=len(firsts),
+            runs_cycling=len(cycles), cycle_start_median=_median([c[0] for c in cycles]),
+            locked_share=float(sum(n - s for s, n in cycles) / moves) if moves else 0.0,
+            informative=informative, agree=agree,
+            label_median_ms=float(np.median(lms)) if len(lms) else 0.0,
+            label_total_s=float(lms.sum() / 1e3))
     return out
+
+
+@dataclass(frozen=True)
+class PairedDifference:
+    """Mean and standard error of the per-run differences a - b over the (room, start)
+    runs both strategies made."""
+
+    a: str
+    b: str
+    n: int
+    final_mean: float
+    final_se: float | None      # None for fewer than two runs
+    auc_mean: float
+    auc_se: float | None
+
+
+def standard_error(values) -> float | None:
+    """Standard error of the mean: sample standard deviation (ddof 1) / sqrt(n); None
+    for fewer than two values."""
+    x = np.asarray(values, dtype=np.float64)
+    return float(x.std(ddof=1) / np.sqrt(len(x))) if len(x) >= 2 else None
+
+
+def paired_difference(episodes: list[Episode], a: str, b: str) -> PairedDifference | None:
+    """a - b paired by (room, start) (``PairedDifference``); None when they share no run."""
+    runs_a = {(e.room, e.start): e for e in episodes if e.strategy == a}
+    runs_b = {(e.room, e.start): e for e in episodes if e.strategy == b}
+    keys = [k for k in runs_a if k in runs_b]
+    if not keys:
+        return None
+    df = np.array([runs_a[k].final - runs_b[k].final for k in keys])
+    da = np.array([runs_a[k].auc - runs_b[k].auc for k in keys])
+    return PairedDifference(a=a, b=b, n=len(keys), final_mean=float(df.mean()),
+                            final_se=standard_error(df), auc_mean=float(da.mean()),
+                            auc_se=standard_error(da))
 
 
 @dataclass(frozen=True)
@@ -240,6 +460,8 @@ class Trajectories:
     covered: dict[str, np.ndarray]          # strategy -> (N,) bool
     path_az_el_deg: dict[str, np.ndarray]   # strategy -> (steps + 1, 2) optical axes
     final: dict[str, float]
+    revisit: dict[str, np.ndarray]          # strategy -> (steps + 1,) bool (``revisit_mask``)
+    cycle: dict[str, tuple[int, int] | None]  # strategy -> ``first_cycle`` (None: STOCHASTIC)
 
 
 def az_el_deg(vectors: np.ndarray) -> np.ndarray:
@@ -258,7 +480,7 @@ def trajectories(room: ExploreRoom, episodes: list[Episode], start: int,
     step = max(1, int(np.ceil(len(room.dome) / max_points)))
     dome = room.dome[::step]
     dirs = room.grid.centres_m(dome) - room.centre_m
-    covered, paths, final = {}, {}, {}
+    covered, paths, final, revisit, cycle = {}, {}, {}, {}, {}
     axes = room.graph.R_world_cam[:, :, 2]
     for e in episodes:
         if e.room != room.name or e.start != start:
@@ -267,8 +489,11 @@ def trajectories(room: ExploreRoom, episodes: list[Episode], start: int,
         covered[e.strategy] = np.isin(dome, occ)
         paths[e.strategy] = az_el_deg(axes[e.views])
         final[e.strategy] = e.final
+        revisit[e.strategy] = e.revisit
+        cycle[e.strategy] = None if e.strategy in STOCHASTIC else first_cycle(e.views)
     return Trajectories(room=room.name, start=int(start), dome_az_el_deg=az_el_deg(dirs),
-                        covered=covered, path_az_el_deg=paths, final=final)
+                        covered=covered, path_az_el_deg=paths, final=final, revisit=revisit,
+                        cycle=cycle)
 
 
 def direction_name(m: int) -> str:

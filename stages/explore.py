@@ -1,7 +1,8 @@
 """DVC stage ``explore``: every strategy of ``explore.strategies`` from every start view
-of every held-out room (``explore.rooms``) -> coverage.csv, curves.csv (+ its Vega-Lite
-template), coverage.png, final.png, timing.md/json, trajectories.png, findings.md and
-metrics.json in the output folder (docs/exploration.md)."""
+of every held-out room (``explore.rooms``), under the revisit rule ``explore.revisits``
+-> coverage.csv, decisions.csv, curves.csv (+ its Vega-Lite template), coverage.png,
+final.png, timing.md/json, trajectories.png, findings.md and metrics.json (with its
+``quality`` section) in the output folder (docs/exploration.md)."""
 
 from __future__ import annotations
 
@@ -48,22 +49,28 @@ def main(argv=None) -> None:
                              Path(args.samples) / name, base, params.samples, cfg.jobs,
                              progress=True)
             eps = run_room(room, strategies, cfg.starts, cfg.steps, base.seed, cfg.jobs,
-                           progress=True)
+                           progress=True, revisits=cfg.revisits)
             episodes += eps
             if i == 0:
                 traj = trajectories(room, eps, cfg.starts[0])
             del room
-    summaries = summarise(episodes, [s.name for s in strategies])
+    summaries = summarise(episodes, [s.name for s in strategies], params.samples.tie_break)
     context = {"rooms": list(cfg.rooms), "starts": list(cfg.starts), "steps": cfg.steps,
                "runs_per_strategy": len(cfg.rooms) * len(cfg.starts), "seed": base.seed,
+               "revisits": cfg.revisits, "tie_break": params.samples.tie_break,
                "timing_note": (f"One torch thread, numba kernels single-threaded, "
                                f"{cfg.jobs} worker process(es).")}
     with atomic_dir(args.out) as tmp:
         write_report(tmp, episodes, summaries, skipped, cfg, context, traj)
     for s in summaries.values():
+        acc = s.onpolicy_accuracy
         print(f"{s.name:>12}: final {s.final_mean:.3f} ± {s.final_std:.3f}, AUC "
-              f"{s.auc_mean:.3f}, {s.median_ms:.2f} ms/decision")
-    print(f"{len(episodes)} runs in {time.perf_counter() - t0:.0f} s -> {args.out}")
+              f"{s.auc_mean:.3f}, {s.median_ms:.2f} ms/decision, revisits "
+              f"{s.revisit_share:.0%}, on-policy accuracy "
+              + ("-" if acc is None else f"{acc:.3f}"))
+    label_s = sum(s.label_total_s for s in summaries.values())
+    print(f"{len(episodes)} runs ({cfg.revisits} revisits) in {time.perf_counter() - t0:.0f} s "
+          f"(OracleDepth2 labels at the visited states: {label_s:.1f} s) -> {args.out}")
 
 
 if __name__ == "__main__":

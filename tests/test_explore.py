@@ -16,8 +16,20 @@ import torch
 import yaml
 
 from nbv.config import ConfigError, Explore, from_dict
-from nbv.explore import Simulator, choose_move, run_episode, run_room, summarise, trajectories
-from nbv.explore_report import findings, write_report
+from nbv.explore import (
+    Episode,
+    Simulator,
+    choose_move,
+    first_cycle,
+    label_agreement,
+    paired_difference,
+    revisit_mask,
+    run_episode,
+    run_room,
+    summarise,
+    trajectories,
+)
+from nbv.explore_report import QUALITY_KEYS, findings, quality, write_report
 from nbv.explore_room import make_room
 from nbv.names import HANDCRAFTED_STRATEGIES, MODEL_INPUTS
 from nbv.oracle import lookahead_frames
@@ -166,6 +178,128 @@ def test_choose_move_ranks_and_falls_back():
     assert choose_move(np.array([1.0, 5.0, 2.0, 0.0]), np.array([-1, -1, -1, 6])) == (3, 3)
 
 
+def test_choose_move_avoids_visited_views():
+    """The avoid rule on hand-made cases: ranking 1, 2, 0, 3 (the tie 5 = 5 to the first)."""
+    scores = np.array([1.0, 5.0, 5.0, 0.0])
+    visited = np.zeros(10, dtype=bool)
+    visited[[4]] = True
+    # the top choice (move to view 4) is visited: the next one, direction 2 (view 5)
+    assert choose_move(scores, np.array([3, 4, 5, 6]), visited) == (2, 1)
+    assert choose_move(scores, np.array([3, 4, 5, 6])) == (1, 0)  # allow: the top choice
+    # direction 1 has no move, 2 leads to a visited view: direction 0 (rank 2)
+    visited[[5]] = True
+    assert choose_move(scores, np.array([3, -1, 5, 6]), visited) == (0, 2)
+    # every existing move leads to a visited view: the best existing one, as allow
+    visited[[3, 6]] = True
+    assert choose_move(scores, np.array([3, -1, 5, 6]), visited) == (2, 1)
+    assert choose_move(scores, np.array([3, -1, 5, 6])) == (2, 1)
+    # nothing visited: the same as allow, ties included
+    none = np.zeros(10, dtype=bool)
+    assert choose_move(np.array([2.0, 2.0, 2.0, 2.0]), np.array([3, 4, 5, 6]), none) == (0, 0)
+
+
+def test_revisit_mask_and_first_cycle_by_hand():
+    np.testing.assert_array_equal(revisit_mask([5, 6, 5, 7, 6, 6]),
+                                  [False, False, True, False, True, True])
+    # states (view, distinct views so far): (1,1) (2,2) (1,2) (2,2): step 3 repeats step 1
+    assert first_cycle([1, 2, 1, 2, 1]) == (1, 3)
+    # back at view 1 but view 3 was new in between: (1,1) (2,2) (1,2) (3,3) (1,3) (3,3)
+    assert first_cycle([1, 2, 1, 3, 1, 3]) == (3, 5)
+    assert first_cycle([1, 2, 1]) is None          # a revisit, not a cycle
+    assert first_cycle([0, 1, 2, 3]) is None
+    assert first_cycle([4, 4]) == (0, 1)           # staying put (no move) repeats at once
+
+
+def test_label_agreement_respects_the_labels_ties_and_all_zero_states():
+    gains = np.array([[10, 3, 10, -1],   # tie up/left: the label is up (first)
+                      [0, 0, 0, -1],      # all zero: not informative
+                      [-1, 4, 7, 7],      # tie left/right: left
+                      [5, 1, 2, 0]])
+    choice = np.array([2, 0, 2, 1])
+    agrees, informative = label_agreement(gains, choice, "first")
+    np.testing.assert_array_equal(informative, [True, False, True, True])
+    np.testing.assert_array_equal(agrees, [False, False, True, False])
+    agrees, _ = label_agreement(gains, choice, "random")  # any tied best direction agrees
+    np.testing.assert_array_equal(agrees, [True, False, True, False])
+
+
+def hand_episode(strategy, start, views, final, room="r", gains=None, choice=None):
+    """An Episode of the given views whose coverage climbs linearly to ``final``
+    (AUC = final / 2 + final / (2 * steps)); OracleDepth2 gains and choices optional."""
+    n = len(views)
+    gains = np.zeros((n - 1, 4), np.int64) if gains is None else np.asarray(gains)
+    choice = np.zeros(n - 1, np.int8) if choice is None else np.asarray(choice)
+    return Episode(strategy=strategy, room=room, start=start, views=np.asarray(views),
+                   moves=np.array([-1] + [0] * (n - 1), np.int8),
+                   fallback=np.zeros(n, bool), coverage=np.linspace(0, final, n),
+                   decision_ms=np.ones(n - 1), choice=np.concatenate([[-1], choice]),
+                   od2_gains=np.concatenate([np.full((1, 4), -1), gains]),
+                   label_ms=np.full(n - 1, 0.5), revisits="allow")
+
+
+def test_summary_diagnostics_by_hand():
+    g = [[10, 3, 10, -1], [0, 0, 0, -1], [-1, 4, 7, 7], [5, 1, 2, 0]]
+    eps = [hand_episode("X", 0, [1, 2, 1, 2, 1], 0.5, gains=g, choice=[2, 0, 2, 1]),
+           hand_episode("X", 1, [1, 2, 3, 4, 5], 0.7, gains=g, choice=[0, 0, 2, 0]),
+           hand_episode("Random", 0, [1, 2, 1, 2, 1], 0.5)]
+    s = summarise(eps, ["X", "Random"])
+    x = s["X"]
+    assert x.revisit_share == 3 / 8 and x.first_revisit_median == 2 and x.runs_revisiting == 1
+    assert x.runs_cycling == 1 and x.cycle_start_median == 1
+    assert x.locked_share == 3 / 8            # moves 2..4 of the first run
+    # informative decisions 3 + 3; agreeing: run 1 the third, run 2 the first, third, fourth
+    assert x.informative == 6 and x.agree == 4 and x.onpolicy_accuracy == pytest.approx(4 / 6)
+    assert x.all_zero_share == pytest.approx(2 / 8)
+    assert x.label_total_s == pytest.approx(8 * 0.5e-3)
+    assert s["X"].final_mean == pytest.approx(0.6)
+    r = s["Random"]                            # not a function of the state: no cycle
+    assert r.revisit_share == 3 / 4 and r.runs_cycling == 0 and r.locked_share == 0
+    assert r.onpolicy_accuracy is None and r.all_zero_share == 1.0
+
+
+def test_paired_difference_and_its_standard_error_by_hand():
+    a = [hand_episode("A", k, [0, 1], f) for k, f in zip((2, 0, 1), (0.9, 0.5, 0.6))]
+    b = [hand_episode("B", k, [0, 1], f) for k, f in zip((0, 1, 2, 3), (0.4, 0.6, 0.6, 0.1))]
+    d = paired_difference(a + b, "A", "B")  # runs 0, 1, 2: 0.1, 0.0, 0.3 (start 3 unpaired)
+    assert d.n == 3 and d.final_mean == pytest.approx(0.4 / 3)
+    # sample std of (0.1, 0, 0.3) = sqrt(((-1/30)^2 + (-4/30)^2 + (5/30)^2) / 2)
+    se = np.sqrt(((1 / 30) ** 2 + (4 / 30) ** 2 + (5 / 30) ** 2) / 2) / np.sqrt(3)
+    assert d.final_se == pytest.approx(se) and se == pytest.approx(0.0881917, abs=1e-6)
+    assert d.auc_mean == pytest.approx(0.4 / 3 / 2) and d.auc_se == pytest.approx(se / 2)
+    one = paired_difference(a[:1] + b, "A", "B")
+    assert one.n == 1 and one.final_se is None
+    assert paired_difference(a, "A", "B") is None
+
+
+def test_quality_section_by_hand():
+    finals = {"OracleDepth2": (0.9, 0.9), "BaseGain": (0.8, 0.7), "CNN5D": (0.5, 0.6),
+              "CNN2D": (0.7, 0.9), "CNNDepth": (0.2, 0.3)}
+    g = [[0, 5, 0, 0]]
+    eps = [hand_episode(n, k, [0, 1], f[k], gains=g, choice=[1 if n == "CNN5D" and k else 0])
+           for n, f in finals.items() for k in (0, 1)]
+    S = summarise(eps, list(finals))
+    q = quality(S, eps, None, {"runs_per_strategy": 2, "revisits": "allow"})
+    assert tuple(q)[:len(QUALITY_KEYS)] == QUALITY_KEYS
+    assert q["od2_final"] == 0.9 and q["basegain_final"] == 0.75 and q["cnn5d_final"] == 0.55
+    assert q["best_learned"] == "CNN2D" and q["best_learned_final"] == 0.8
+    assert q["best_learned_over_od2"] == pytest.approx(0.8 / 0.9, abs=1e-6)
+    assert q["cnn5d_onpolicy_accuracy"] == 0.5       # one of its two choices is the label
+    assert q["ours"] == "CNN2D" and q["ours_final"] == 0.8 and q["paired_runs"] == 2
+    assert q["ours_auc"] == pytest.approx(S["CNN2D"].auc_mean, abs=1e-6)
+    # per-run differences 0.2 and 0.3: mean 0.25, SE = std (ddof 1) 0.0707 / sqrt(2) = 0.05
+    assert q["ours_minus_cnn5d_final"] == pytest.approx(0.25)
+    assert q["paired_se"] == pytest.approx(0.05) and q["revisits"] == "allow"
+    assert q["ours_minus_cnn5d_auc"] == pytest.approx(0.125)        # AUC = final / 2 here
+    assert q["paired_se_auc"] == pytest.approx(0.025)
+    q = quality(S, eps, "CNNDepth", {"runs_per_strategy": 2})
+    # (0.2 - 0.5, 0.3 - 0.6) -> -0.3, -0.3; the best learned stays CNN2D
+    assert q["ours"] == "CNNDepth" and q["ours_minus_cnn5d_final"] == pytest.approx(-0.3)
+    assert q["paired_se"] == pytest.approx(0.0, abs=1e-9) and q["best_learned"] == "CNN2D"
+    without = {n: v for n, v in S.items() if n != "CNN5D"}
+    q = quality(without, eps, None, {"runs_per_strategy": 2})
+    assert q["cnn5d_final"] is None and q["paired_se"] is None and q["ours"] == "CNN2D"
+
+
 # --------------------------------------------------------------------------- #
 # Runs
 # --------------------------------------------------------------------------- #
@@ -207,6 +341,65 @@ def test_workers_give_identical_runs(fx):
     for a, b in zip(one, two):
         np.testing.assert_array_equal(a.views, b.views)
         np.testing.assert_array_equal(a.coverage, b.coverage)
+        np.testing.assert_array_equal(a.od2_gains, b.od2_gains)
+
+
+def unvisited_move_existed(g, views, t) -> bool:
+    """Some existing move from views[t-1] led to a view not in views[:t]."""
+    return any(j >= 0 and j not in set(views[:t].tolist()) for j in g.move[views[t - 1]])
+
+
+def test_avoid_never_revisits_while_an_unvisited_neighbour_exists(fx, models_dir):
+    room, g = fx["room"], fx["graph"]
+    names = ("BaseGain", "Count", "OracleDepth2", "CNN2D", "CNN5D")
+    strategies, skipped = build_strategies(names, explore_cfg(), models_dir)
+    assert not skipped
+    allowed_revisits = acted = 0
+    for s in strategies:
+        allow = run_episode(room, s, 32, 60, SEED)
+        avoid = run_episode(room, s, 32, 60, SEED, revisits="avoid")
+        assert avoid.revisits == "avoid" and not avoid.fallback.any()
+        for t in np.flatnonzero(avoid.revisit):
+            assert not unvisited_move_existed(g, avoid.views, t), (s.name, t)
+        allowed_revisits += sum(unvisited_move_existed(g, allow.views, t)
+                                for t in np.flatnonzero(allow.revisit))
+        np.testing.assert_array_equal(allow.choice, allow.moves)
+        acted += int((avoid.choice[1:] != avoid.moves[1:]).sum())
+        assert avoid.revisit.sum() <= allow.revisit.sum(), s.name
+    # the rule had something to do: allow revisits where an unvisited view was a move away
+    assert allowed_revisits > 0 and acted > 0
+
+
+def test_avoid_records_the_strategys_own_choice(fx):
+    """Under avoid ``choice`` is what allow would take at the same state: replay it."""
+    room, g = fx["room"], fx["graph"]
+    (base,), _ = build_strategies(("BaseGain",), explore_cfg(), None)
+    e = run_episode(room, base, 140, 40, SEED, revisits="avoid")
+    base.reset(room, 140, SEED)
+    for t in range(1, 41):
+        sim = history_state(room, int(e.views[0]), [int(v) for v in e.views[1:t]])
+        assert choose_move(base.scores(int(e.views[t - 1]), sim.state),
+                           g.move[e.views[t - 1]])[0] == e.choice[t]
+
+
+def test_diagnostic_gains_are_oracle_depth2s_at_the_visited_states(fx, models_dir):
+    """od2_gains[t] = OracleDepth2's gains at the state of decision t, recomputed from
+    the views; OracleDepth2 itself always agrees with its label."""
+    room = fx["room"]
+    strategies, _ = build_strategies(("BaseGain", "OracleDepth2", "CNN2D"), explore_cfg(),
+                                     models_dir)
+    eps = [run_episode(room, s, 140, 25, SEED) for s in strategies]
+    oracle = OracleDepth(2)
+    oracle.reset(room, 140, SEED)
+    for e in eps:
+        for t in range(1, 26):
+            sim = history_state(room, int(e.views[0]), [int(v) for v in e.views[1:t]])
+            np.testing.assert_array_equal(e.od2_gains[t], oracle.gains(int(e.views[t - 1]),
+                                                                       sim.state))
+        assert (e.label_ms > 0).all() == (e.strategy != "OracleDepth2")
+    s = summarise(eps, ("BaseGain", "OracleDepth2", "CNN2D"))
+    assert s["OracleDepth2"].onpolicy_accuracy == 1.0 and s["OracleDepth2"].informative > 0
+    assert s["CNN2D"].onpolicy_accuracy < 1.0  # an untrained network
 
 
 def test_fallback_is_recorded(fx):
@@ -315,6 +508,11 @@ def test_missing_and_skipped_models_are_skipped(tmp_path, models_dir):
     ({"steps": 0}, "explore.steps: must be >= 1"),
     ({"early_step": 200}, "explore.early_step"),
     ({"nonsense": 1}, "explore.nonsense: unknown key"),
+    ({"revisits": "never"}, "explore.revisits"),
+    ({"ours": "CNN5D"}, "explore.ours: CNN5D is the paper-recipe model"),
+    ({"ours": "Greedy"}, "explore.ours: 'Greedy' is not a model"),
+    ({"ours": "CNN2D", "strategies": ["Random", "CNN5D"]},
+     "explore.ours: 'CNN2D' is not in explore.strategies"),
 ])
 def test_bad_explore_parameters_name_the_key(change, message):
     with pytest.raises(ConfigError, match=message):
@@ -323,6 +521,7 @@ def test_bad_explore_parameters_name_the_key(change, message):
 
 def test_explore_defaults_match_params_and_model_names(params):
     assert params.explore.starts == (32, 43, 140, 144, 45) and params.explore.steps == 150
+    assert params.explore.revisits == "allow"  # the paper's protocol
     assert set(params.explore.strategies) == set(HANDCRAFTED_STRATEGIES) | set(MODEL_INPUTS)
 
 
@@ -336,21 +535,68 @@ def test_report_files(fx, tmp_path):
     skipped = {"CNN2D": "models/CNN2D/model.pt: checkpoint not found"}
     context = {"rooms": ["room_002"], "starts": [32, 140], "steps": 6, "runs_per_strategy": 2,
                "seed": SEED}
-    write_report(tmp_path, eps, summaries, skipped, cfg, context, trajectories(room, eps, 32))
-    for f in ("coverage.csv", "curves.csv", "curves.vl.json", "coverage.png", "final.png",
-              "timing.md", "timing.json", "trajectories.png", "findings.md", "metrics.json"):
+    traj = trajectories(room, eps, 32)
+    for n in names:
+        np.testing.assert_array_equal(traj.revisit[n], revisit_mask(traj_views(eps, n, 32)))
+    write_report(tmp_path, eps, summaries, skipped, cfg, context, traj)
+    for f in ("coverage.csv", "decisions.csv", "curves.csv", "curves.vl.json", "coverage.png",
+              "final.png", "timing.md", "timing.json", "trajectories.png", "findings.md",
+              "metrics.json"):
         assert (tmp_path / f).stat().st_size > 0, f
     rows = (tmp_path / "coverage.csv").read_text().splitlines()
     assert rows[0] == "strategy,room,start,step,view,move,fallback,coverage"
     assert len(rows) == 1 + len(names) * 2 * 7
+    decisions = (tmp_path / "decisions.csv").read_text().splitlines()
+    assert decisions[0] == ("strategy,room,start,step,view,choice,move,revisit,gain_up,gain_down,"
+                            "gain_left,gain_right,label,n_tied,all_zero,agrees")
+    assert len(decisions) == 1 + len(names) * 2 * 6
+    od2 = [r.split(",") for r in decisions[1:] if r.startswith("OracleDepth2,")]
+    assert all(r[-1] == "1" for r in od2 if r[-2] == "0")  # the oracle agrees with itself
     assert len((tmp_path / "curves.csv").read_text().splitlines()) == 1 + len(names) * 7
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert set(m["strategies"]) == set(names) and m["skipped"] == ["CNN2D"]
+    assert m["strategies"]["OracleDepth2"]["onpolicy_accuracy"] == 1.0
+    assert {"revisit_share", "runs_cycling", "cycle_start_median", "locked_share",
+            "first_revisit_median", "onpolicy_accuracy", "all_zero_share"} <= set(
+        m["strategies"]["BaseGain"])
+    q = m["quality"]
+    assert tuple(q)[:len(QUALITY_KEYS)] == QUALITY_KEYS and q["runs_per_strategy"] == 2
+    assert q["od2_final"] == round(summaries["OracleDepth2"].final_mean, 6)
+    assert q["best_learned"] is None and q["ours"] is None and q["cnn5d_final"] is None
+    text = (tmp_path / "findings.md").read_text()
+    for part in ("## Revisits, cycles and on-policy accuracy", "## Paired differences",
+                 "## Quality", "revisits: allow"):
+        assert part in text, part
+    assert "label total s" in (tmp_path / "timing.md").read_text()
     verdicts = {f.claim: f.verdict for f in findings(summaries, skipped, cfg)}
     assert len(verdicts) == 5
     assert verdicts["CNN4D beats CNNUtility"] == "not tested"
     assert verdicts["BaseGain beats BaseGainRec"] != "not tested"
     assert "CNN2D" in (tmp_path / "timing.md").read_text()
+
+
+def traj_views(eps, name, start):
+    return next(e.views for e in eps if e.strategy == name and e.start == start)
+
+
+def test_findings_list_paired_differences_of_the_learned_models(tmp_path):
+    """Each learned model against CNN5D, BaseGain and OracleDepth2, ours first."""
+    from nbv.explore_report import findings_md
+
+    finals = {"OracleDepth2": (0.9, 0.9), "BaseGain": (0.8, 0.7), "CNN5D": (0.5, 0.6),
+              "CNN2D": (0.7, 0.9), "CNNDepth": (0.2, 0.3)}
+    eps = [hand_episode(n, k, [0, 1], f[k]) for n, f in finals.items() for k in (0, 1)]
+    S = summarise(eps, list(finals))
+    context = {"rooms": ["r"], "starts": [0, 1], "steps": 1, "runs_per_strategy": 2}
+    q = quality(S, eps, None, context)
+    text = findings_md(S, {}, explore_cfg(steps=1, early_step=1), context, eps, q)
+    table = text.split("## Paired differences")[1].split("## Quality")[0]
+    rows = [r.split(" | ")[0].lstrip("| ") for r in table.splitlines()
+            if r.startswith("| ") and not r.startswith("| a - b")]
+    assert rows == ["CNN2D - CNN5D", "CNN2D - BaseGain", "CNN2D - OracleDepth2",
+                    "CNN5D - BaseGain", "CNN5D - OracleDepth2", "CNNDepth - CNN5D",
+                    "CNNDepth - BaseGain", "CNNDepth - OracleDepth2"]
+    assert "| CNN2D - CNN5D | 2 | +0.250 ± 0.050 | +0.125 ± 0.025 | final, AUC |" in table
 
 
 def test_combgain_gain_leads_and_cnndepth_breaks_near_ties(models_dir):
@@ -396,6 +642,9 @@ def test_stage_end_to_end(tmp_path, params, small_camera):
     m = json.loads((out / "metrics.json").read_text())
     assert list(m["strategies"]) == ["Random", "BaseGain", "OracleDepth2"]
     assert m["skipped"] == ["CNN2D"] and m["runs_per_strategy"] == 2
+    assert m["revisits"] == "allow" and m["quality"]["revisits"] == "allow"
+    assert m["quality"]["basegain_final"] == m["strategies"]["BaseGain"]["final_mean"]
+    assert len((out / "decisions.csv").read_text().splitlines()) == 1 + 3 * 2 * 12
     assert len((out / "coverage.csv").read_text().splitlines()) == 1 + 3 * 2 * 13
     assert "checkpoint not found" in (out / "findings.md").read_text()
 
