@@ -4,7 +4,9 @@
    scene and dome from ``data/`` when ``dvc repro`` has made them, else the room
    rendered at 80 x 60 pixels), one run per strategy from ``explore.starts[0]``
    (``--steps`` moves), one torch thread, numba single-threaded: the median
-   milliseconds per decision (utility map included). Learned models use
+   milliseconds per decision (utility map included), and the median milliseconds of
+   the diagnostic OracleDepth2 gains computed at every visited state (for the on-policy
+   accuracy; timed apart from the decision). Learned models use
    ``models/<name>/model.pt`` when it exists, else a randomly initialised network of
    the same architecture (the time does not depend on the weights; listed as
    ``untrained_timing_only``). The fast utility map is timed against
@@ -14,10 +16,11 @@
    skipped (missing models) are listed.
 
 Ends with one line of JSON:
-{"decision_ms": {...per strategy...}, "explore_stage_s": ..., ...}.
+{"decision_ms": {...per strategy...}, "label_ms": {...}, "explore_stage_s": ..., ...}.
 Targets on one core: CNN2D and CNN5D under 5 ms median; the stage under 10 minutes.
 
-    .venv/bin/python bench/explore.py [--room room_003] [--steps 60] [--no-stage]
+    .venv/bin/python bench/explore.py [--room room_003] [--steps 60] [--revisits avoid]
+        [--strategies Random BaseGain ...] [--no-stage]
 """
 
 from __future__ import annotations
@@ -51,8 +54,10 @@ from nbv.utility import utility_map, utility_map_reference  # noqa: E402
 TARGET_MS = 5.0
 
 
-def fixture_room(name: str, params):
-    """The room rendered at 80 x 60 pixels (the default field of view) when data/ lacks it."""
+def fixture_room(name: str, params, full: bool = False):
+    """The room rendered at 80 x 60 pixels (the default field of view) and observed at
+    pixel stride 1 when data/ lacks it; ``full``: at the default camera and
+    ``samples.pixel_stride``, as the pipeline does (minutes)."""
     from nbv.render import render_views
     from nbv.room_volume import observe_room
     from nbv.scenes import build_scene
@@ -60,9 +65,10 @@ def fixture_room(name: str, params):
     from nbv.volume import make_grid, sphere_free_voxels
 
     base = params.base
-    s = 1 / 8
+    s = 1 if full else 1 / 8
     c = base.camera
-    cam = Camera(width=80, height=60, fx=c.fx * s, fy=c.fy * s, cx=c.cx * s, cy=c.cy * s)
+    cam = Camera(width=round(c.width * s), height=round(c.height * s), fx=c.fx * s, fy=c.fy * s,
+                 cx=c.cx * s, cy=c.cy * s)
     scene = build_scene(name, params, ROOT)
     g = make_view_graph(scene.centre_m, base.sphere.radius_m, base.sphere.neighbour_radius_m,
                         base.sphere.subdivisions)
@@ -71,7 +77,8 @@ def fixture_room(name: str, params):
                      base.voxel_size_m)
     sphere = sphere_free_voxels(grid, scene.centre_m, base.sphere.radius_m,
                                 params.samples.free_margin_m)
-    obs = observe_room(grid, depth, g.T_world_cam, cam, base.depth_max_m, 1, sphere)
+    obs = observe_room(grid, depth, g.T_world_cam, cam, base.depth_max_m,
+                       params.samples.pixel_stride if full else 1, sphere)
     return make_room(name, depth, g, cam, obs, base.depth_max_m, scene.centre_m)
 
 
@@ -101,6 +108,12 @@ def main() -> None:
     p.add_argument("--params", default=str(ROOT / "params.yaml"))
     p.add_argument("--room", default=None, help="default: the first of explore.rooms")
     p.add_argument("--steps", type=int, default=60, help="moves of the timing run")
+    p.add_argument("--revisits", default=None, choices=("allow", "avoid"),
+                   help="revisit rule of the timing runs (default: explore.revisits)")
+    p.add_argument("--strategies", nargs="+", default=None,
+                   help="strategies of the timing runs (default: explore.strategies)")
+    p.add_argument("--full-res", action="store_true",
+                   help="without data/: render the room at the default camera (not 80 x 60)")
     p.add_argument("--no-stage", action="store_true", help="skip timing the whole stage")
     args = p.parse_args()
     os.chdir(ROOT)
@@ -115,22 +128,27 @@ def main() -> None:
         room = load_room(name, data / "scenes" / name, data / "renders" / name,
                          data / "samples" / name, base, params.samples, progress=True)
     else:
-        room = fixture_room(name, params)
-    print(f"{name} ({'data/' if real else '80 x 60 fixture'}): ready in "
+        room = fixture_room(name, params, args.full_res)
+    source = "data" if real else ("full-resolution fixture" if args.full_res else "fixture 80x60")
+    print(f"{name} ({source}): ready in "
           f"{time.perf_counter() - t0:.0f} s", flush=True)
 
-    nets, untrained = networks(cfg.strategies, ROOT / "models", params.train.mlp_weights_path)
-    strategies, skipped = build_strategies(cfg.strategies, cfg, ROOT / "models",
+    names = tuple(args.strategies or cfg.strategies)
+    revisits = args.revisits or cfg.revisits
+    nets, untrained = networks(names, ROOT / "models", params.train.mlp_weights_path)
+    strategies, skipped = build_strategies(names, cfg, ROOT / "models",
                                            params.train.mlp_weights_path, networks=nets)
     start = cfg.starts[0]
-    decision_ms, finals, episodes = {}, {}, {}
+    decision_ms, label_ms, finals, episodes = {}, {}, {}, {}
     for s in strategies:
-        e = run_episode(room, s, start, args.steps, base.seed)
+        e = run_episode(room, s, start, args.steps, base.seed, revisits=revisits)
         episodes[s.name] = e
         decision_ms[s.name] = round(float(np.median(e.decision_ms)), 3)
+        label_ms[s.name] = round(float(np.median(e.label_ms)), 3)
         finals[s.name] = round(e.final, 4)
-        print(f"{s.name:>12}: {decision_ms[s.name]:7.3f} ms median per decision, coverage "
-              f"{e.final:.3f} after {args.steps} moves", flush=True)
+        print(f"{s.name:>12}: {decision_ms[s.name]:7.3f} ms median per decision, "
+              f"{label_ms[s.name]:6.3f} ms OracleDepth2 label, coverage {e.final:.3f} after "
+              f"{args.steps} moves, {int(e.revisit.sum())} revisits", flush=True)
 
     # The fast utility map against the dataset's on the states of the CNN2D run.
     ref = episodes.get("CNN2D") or next(iter(episodes.values()))
@@ -161,6 +179,8 @@ def main() -> None:
             stage_skipped = json.loads((out / "metrics.json").read_text())["skipped"]
     result = {
         "decision_ms": decision_ms,
+        "label_ms": label_ms,
+        "revisits": revisits,
         "explore_stage_s": stage_s,
         "stage_rooms": list(cfg.rooms),
         "stage_skipped": stage_skipped,
@@ -172,7 +192,7 @@ def main() -> None:
                            "reference": round(float(np.median(ref_ms)), 3),
                            "identical": f"{same}/{len(fast_ms)}"},
         "coverage_after_steps": finals, "steps": args.steps, "start": start, "room": name,
-        "room_source": "data" if real else "fixture 80x60",
+        "room_source": source,
         "machine": f"{platform.machine()} {os.cpu_count()} cores, 1 torch thread",
     }
     print(json.dumps(result))

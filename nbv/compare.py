@@ -1,6 +1,9 @@
 """Does the classification score predict exploring? Each model's unseen-room F1 (and
 test F1) beside its final coverage and AUC from the exploration benchmark, and the
-Spearman rank correlation between them over the models.
+Spearman rank correlation between them over the models. Beside them, the accuracy on
+the unseen rooms' samples (neighbourhood histories) and the on-policy accuracy on the
+states the model itself visited in the same rooms (``nbv.explore``): a gap between the
+two is distribution shift, not a training problem.
 
 Pure functions over the two reports' ``metrics.json`` (``nbv.evaluate`` writes the
 classification one, ``nbv.explore_report`` the exploration one); ``stages/compare.py``
@@ -48,7 +51,9 @@ def join(classification: dict, exploration: dict) -> dict:
             continue
         rows[m] = {"test_f1": float(r["f1"]),
                    "unseen_f1": float(unseen[m]["f1"]) if m in unseen else None,
-                   "final": float(s["final_mean"]), "auc": float(s["auc_mean"])}
+                   "final": float(s["final_mean"]), "auc": float(s["auc_mean"]),
+                   "unseen_accuracy": _get(unseen.get(m, {}), "accuracy"),
+                   "onpolicy_accuracy": _get(s, "onpolicy_accuracy")}
     corr = {}
     for a, b in PAIRS:
         have = [r for r in rows.values() if r[a] is not None and r[b] is not None]
@@ -58,6 +63,11 @@ def join(classification: dict, exploration: dict) -> dict:
             "exploration_rooms": ",".join(exploration.get("rooms", []))
             if isinstance(exploration.get("rooms"), list) else str(exploration.get("rooms", "")),
             "models": rows, "spearman": corr}
+
+
+def _get(d: dict, key: str) -> float | None:
+    v = d.get(key)
+    return None if v is None else float(v)
 
 
 def _f(v) -> str:
@@ -73,13 +83,17 @@ def markdown(result: dict) -> str:
              f"Unseen-room F1: the models on the samples of {result['unseen_rooms'] or '-'} "
              "(never in the dataset; eval/classification). Final coverage and AUC: the "
              f"exploration benchmark on {result['exploration_rooms'] or '-'} "
-             "(eval/exploration).", "",
-             "| model | unseen-room avg F1 | test avg F1 | final coverage | AUC |",
-             "|---|---|---|---|---|"]
+             "(eval/exploration). Unseen-room accuracy: on those rooms' samples; on-policy "
+             "accuracy: the share of the model's choices equal to OracleDepth2's label at "
+             "the states it visited while exploring (docs/exploration.md).", "",
+             "| model | unseen-room avg F1 | test avg F1 | final coverage | AUC "
+             "| unseen-room accuracy | on-policy accuracy |",
+             "|---|---|---|---|---|---|---|"]
     for m in order:
         r = rows[m]
         lines.append(f"| {m} | {_f(r['unseen_f1'])} | {_f(r['test_f1'])} | {_f(r['final'])} "
-                     f"| {_f(r['auc'])} |")
+                     f"| {_f(r['auc'])} | {_f(r.get('unseen_accuracy'))} "
+                     f"| {_f(r.get('onpolicy_accuracy'))} |")
     lines += ["", "Spearman rank correlation over the models (1 = the same order):", ""]
     for pair, c in result["spearman"].items():
         a, b = pair.split("_vs_")

@@ -22,10 +22,11 @@ CLS = {"protocol": {"split_by": "view"},
        "test": {"A": {"f1": 0.5}, "B": {"f1": 0.6}, "C": {"f1": 0.7}, "D": {"skipped": True},
                 "E": {"f1": 0.4}},
        "unseen": {"rooms": "r3,morse",
-                  "models": {"A": {"f1": 0.30}, "B": {"f1": 0.45}, "C": {"f1": 0.40}}}}
+                  "models": {"A": {"f1": 0.30}, "B": {"f1": 0.45, "accuracy": 0.47},
+                             "C": {"f1": 0.40}}}}
 EXP = {"rooms": ["r3", "morse"],
        "strategies": {"A": {"final_mean": 0.50, "auc_mean": 0.30},
-                      "B": {"final_mean": 0.70, "auc_mean": 0.45},
+                      "B": {"final_mean": 0.70, "auc_mean": 0.45, "onpolicy_accuracy": 0.31},
                       "C": {"final_mean": 0.60, "auc_mean": 0.50},
                       "D": {"final_mean": 0.90, "auc_mean": 0.90},
                       "Random": {"final_mean": 0.2, "auc_mean": 0.1}}}
@@ -35,7 +36,9 @@ def test_join_rows_and_correlations():
     r = join(CLS, EXP)
     # D was skipped, E never explored, Random is no model: neither is a row
     assert sorted(r["models"]) == ["A", "B", "C"]
-    assert r["models"]["B"] == {"test_f1": 0.6, "unseen_f1": 0.45, "final": 0.7, "auc": 0.45}
+    assert r["models"]["B"] == {"test_f1": 0.6, "unseen_f1": 0.45, "final": 0.7, "auc": 0.45,
+                                "unseen_accuracy": 0.47, "onpolicy_accuracy": 0.31}
+    assert r["models"]["A"]["onpolicy_accuracy"] is None
     # unseen F1 order A < C < B is the final-coverage order: rho = 1
     assert r["spearman"]["unseen_f1_vs_final"] == {"rho": 1.0, "n": 3}
     # test F1 order A < B < C against final A < C < B: rho = 0.5
@@ -44,6 +47,7 @@ def test_join_rows_and_correlations():
     assert r["unseen_rooms"] == "r3,morse" and r["exploration_rooms"] == "r3,morse"
     text = markdown(r)
     assert text.index("| B | 0.450 |") < text.index("| C | 0.400 |") < text.index("| A |")
+    assert "| B | 0.450 | 0.600 | 0.700 | 0.450 | 0.470 | 0.310 |" in text
     assert "unseen f1 vs final: rho = 1.000 (n = 3 models)" in text
 
 
