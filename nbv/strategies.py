@@ -3,7 +3,9 @@
 A strategy scores the four directions (up, down, left, right, ``nbv.names.DIRECTIONS``)
 at the current view from the current voxel state; higher is better. The simulator
 (``nbv.explore``) ranks the directions by score (ties: the first of up, down, left,
-right) and takes the best one whose move exists. Every strategy scores all four
+right) and takes the best one whose move exists (``explore.revisits: avoid``: the best
+one whose move leads to an unvisited view, if any); no strategy applies a revisit rule
+of its own. Every strategy scores all four
 directions; a direction without a move gets -1 where the strategy looks at the view
 it leads to (Count, the oracles, CombGain), so it ranks last.
 
