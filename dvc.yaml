@@ -266,6 +266,7 @@ stages:
         - onpolicy.model
         - onpolicy.starts
         - onpolicy.steps
+        - onpolicy.revisits
         - onpolicy.jobs
       outs:
         - data/onpolicy/${key}
@@ -434,10 +435,12 @@ stages:
       - samples.pixel_stride
       - samples.free_margin_m
       - samples.max_grid_voxels
+      - samples.tie_break
       - train.mlp_weights_path
       - explore
     outs:
       - eval/exploration/coverage.csv
+      - eval/exploration/decisions.csv
       - eval/exploration/curves.vl.json:
           cache: false
       - eval/exploration/timing.md:

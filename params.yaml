@@ -33,7 +33,7 @@ scenes:
     room_001: {seed: 1, shape: L}
     room_002: {seed: 2, shape: auto}
     room_003: {seed: 3, shape: auto}
-    room_004: {seed: 4, shape: auto}
+    room_004: {seed: 6, shape: auto}  # seed 4 puts a wall 0.09 mm from a voxel face
     room_005: {seed: 5, shape: auto}
   mesh_rooms:                # name: {path, up_axis, unit_scale, centre_m (null = automatic)}
     morse: {path: tests/data/morse_apartment.ply, up_axis: z, unit_scale: 1.0, centre_m: null}
@@ -106,6 +106,8 @@ explore:                     # the exploration benchmark (docs/exploration.md)
   close_margin: 0.02         # findings: final coverages this close count as "close"
   approach_ratio: 0.9        # findings: "approaches OracleDepth2" = at least 90% of its final
   jobs: 1                    # worker processes over (room, start) runs; 1 = in-process
+  revisits: allow            # allow (the paper's protocol) | avoid: prefer moves to unvisited views
+  ours: null                 # quality metrics: our model vs CNN5D; null = best learned but CNN5D
 
 onpolicy:                    # training states from the policies' own runs (DAgger; README)
   rooms: null                # null = dataset.train_rooms; never an exploration or unseen room
@@ -117,4 +119,5 @@ onpolicy:                    # training states from the policies' own runs (DAgg
   starts: 8                  # seeded start views per room and round (any view of the sphere)
   steps: 150                 # moves per run (as explore.steps); each decision's state is a sample
   share: 0.5                 # on-policy share of every class in every split of the mixed dataset
+  revisits: allow            # the runs' revisit rule (as explore.revisits, set apart from it)
   jobs: 1                    # worker processes over a room's start views; 1 = in-process

@@ -9,11 +9,13 @@ A round runs its policies in the training rooms and keeps every state they decid
   views with ``default_rng([base.seed, crc32('onpolicy/starts'), crc32(room),
   crc32(round)])`` (``round_starts``), sorted;
 * from each start, each policy makes ``onpolicy.steps`` moves (``nbv.explore.run_episode``:
-  the exploration benchmark's simulator and move rule); the state of decision t
-  (t = 0..steps-1) is the current view v_t and the union of the views v_0..v_t;
-* the state is labelled like a neighbourhood sample: the OracleDepth2 gains
-  (``nbv.strategies.OracleDepth``, k = 2: the label's definition, from the precomputed
-  frame observations), the label with ``samples.tie_break`` (a random tie draws from
+  the exploration benchmark's simulator, under the revisit rule ``onpolicy.revisits``);
+  the state of decision t (t = 0..steps-1) is the current view v_t and the union of
+  the views v_0..v_t;
+* the state is labelled like a neighbourhood sample: the OracleDepth2 gains (the ones
+  the simulator computes at every decision, ``nbv.strategies.OracleDepth`` with k = 2:
+  the label's definition, from the precomputed frame observations), the label with
+  ``samples.tie_break`` (a random tie draws from
   ``default_rng(room_seed(seed, room) + [crc32('onpolicy'), start, step,
   crc32(policy)])``), ``n_tied`` and ``all_zero``; and given the inputs the samples stage
   computes: the utility map of the state at v_t (``nbv.utility.utility_map``, checked
@@ -37,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import ROUND0, ConfigError, Params, check_onpolicy_rooms, section_hash
-from .explore import Simulator, check_start, check_utility_map, run_episode
+from .explore import Simulator, check_start, check_utility_map, label_agreement, run_episode
 from .explore_room import ExploreRoom, load_room
 from .io import write_json
 from .names import DIRECTIONS, MODELS
@@ -80,10 +82,11 @@ def state_rng(seed: int, room: str, start: int, step: int, policy: str) -> np.ra
                                                           _crc(policy)])
 
 
-def label_state(room: ExploreRoom, oracle: OracleDepth, state: np.ndarray, view: int,
+def label_state(room: ExploreRoom, gains: np.ndarray, state: np.ndarray, view: int,
                 tie_break: str, rng: np.random.Generator) -> dict:
-    """OracleDepth2 gains, label, ties, all-zero flag, utility map and input of a state."""
-    gains = oracle.gains(view, state).astype(np.int32)
+    """Label, ties and all-zero flag of a state's OracleDepth2 ``gains``, and its
+    utility map and input."""
+    gains = np.asarray(gains).astype(np.int32)
     label, n_tied, all_zero = label_from_gains(gains, tie_break, rng)
     umap = utility_map(state, room.grid, room.graph.T_world_cam[view], room.depth_max_m)
     return {"gains": gains, "label": label, "n_tied": n_tied, "all_zero": all_zero,
@@ -105,16 +108,16 @@ def revisit_count(views) -> int:
 def _collect_start(shared: dict, start: int) -> tuple[dict[str, list], list[dict]]:
     """The new states of every policy's run from ``start`` (rows) and per-policy counts."""
     room: ExploreRoom = shared["room"]
-    oracle = OracleDepth(2)
-    oracle.reset(room, start, shared["seed"])
+    oracle = OracleDepth(2)  # the runs' labeller (reset by each run)
     rows: dict[str, list] = {k: [] for k in _ROW_KEYS}
     seen: dict[tuple[int, bytes], int] = {}
     stats = []
     last = None
     for pi, (strategy, name) in enumerate(zip(shared["policies"], shared["names"])):
-        ep = run_episode(room, strategy, start, shared["steps"], shared["seed"])
+        ep = run_episode(room, strategy, start, shared["steps"], shared["seed"],
+                         revisits=shared["revisits"], labeller=oracle)
         sim = Simulator(room)
-        agree = new = 0
+        new = 0
         for t in range(shared["steps"]):
             v = int(ep.views[t])
             sim.visit(v)
@@ -123,7 +126,9 @@ def _collect_start(shared: dict, start: int) -> tuple[dict[str, list], list[dict
             action = int(ep.moves[t + 1])
             if key not in seen:
                 rng = state_rng(shared["seed"], room.name, start, t, name)
-                lab = label_state(room, oracle, sim.state, v, shared["tie_break"], rng)
+                # the simulator's OracleDepth2 gains at decision t + 1: this state's
+                lab = label_state(room, ep.od2_gains[t + 1], sim.state, v, shared["tie_break"],
+                                  rng)
                 seen[key] = len(rows["view"])
                 for k, val in (("view", v), ("visited", mask),
                                ("n_visited", int(sim.visited.sum())), ("policy", pi),
@@ -131,9 +136,11 @@ def _collect_start(shared: dict, start: int) -> tuple[dict[str, list], list[dict
                     rows[k].append(val)
                 new += 1
                 last = (v, sim.state.copy())
-            agree += action == rows["label"][seen[key]]
+        agrees, informative = label_agreement(ep.od2_gains[1:], ep.choice[1:],
+                                              shared["tie_break"])
         stats.append({"decisions": shared["steps"], "revisits": revisit_count(ep.views),
-                      "agree": int(agree), "new_states": new})
+                      "agree": int(agrees.sum()), "informative": int(informative.sum()),
+                      "new_states": new})
     if last is not None:  # the fast utility map is the dataset's (as every explore run checks)
         check_utility_map(room, *last)
     return rows, stats
@@ -141,17 +148,20 @@ def _collect_start(shared: dict, start: int) -> tuple[dict[str, list], list[dict
 
 def collect_room(room: ExploreRoom, policies: list[Strategy], names: list[str], starts,
                  steps: int, seed: int, tie_break: str, jobs: int = 1,
-                 progress: bool = False) -> tuple[dict[str, np.ndarray], dict]:
-    """Every state the policies decide in from ``starts`` (module docstring): the arrays
-    of an on-policy samples file and a summary (per policy: decisions, revisits, the
-    share of decisions that took the OracleDepth2 label, states kept)."""
+                 progress: bool = False, revisits: str = "allow"
+                 ) -> tuple[dict[str, np.ndarray], dict]:
+    """Every state the policies decide in from ``starts`` under the revisit rule
+    ``revisits`` (module docstring): the arrays of an on-policy samples file and a
+    summary (per policy: decisions, the share of moves onto a visited view, the
+    on-policy accuracy: the share of informative decisions whose own choice was the
+    OracleDepth2 label, ``nbv.explore.label_agreement``; states kept)."""
     from tqdm import tqdm
 
     for s in starts:
         check_start(room, int(s))
     starts = [int(s) for s in starts]
     shared = {"room": room, "policies": policies, "names": names, "steps": steps,
-              "seed": seed, "tie_break": tie_break}
+              "seed": seed, "tie_break": tie_break, "revisits": revisits}
     with tqdm(total=len(starts), desc=f"on-policy {room.name}", unit="start",
               disable=not progress, mininterval=1.0) as bar:
         parts = map_chunks(_collect_start, shared, starts, jobs, progress=lambda i: bar.update(1))
@@ -177,10 +187,11 @@ def collect_room(room: ExploreRoom, policies: list[Strategy], names: list[str], 
     for pi, name in enumerate(names):
         st = [p[1][pi] for p in parts]
         d = sum(s["decisions"] for s in st)
+        i = sum(s["informative"] for s in st)
         per_policy[name] = {
             "runs": len(st), "decisions": d,
             "revisit_share": round(sum(s["revisits"] for s in st) / d, 4) if d else 0.0,
-            "onpolicy_accuracy": round(sum(s["agree"] for s in st) / d, 4) if d else 0.0,
+            "onpolicy_accuracy": round(sum(s["agree"] for s in st) / i, 4) if i else 0.0,
             "states_kept": int((arrays["policy"] == pi).sum())}
     labels = arrays["label"][~arrays["all_zero"]]
     summary = {"starts": starts, "states": int(len(arrays["view"])),
@@ -232,18 +243,19 @@ def collect_round(round_name: str, previous_dir: str | Path, models_dir: str | P
     for r in before:
         shutil.copytree(Path(previous_dir) / r, out_dir / r)
     files, summary = {}, {"round": round_name, "policies": labels, "seed": base.seed,
-                          "steps": cfg.steps, "rooms": {}}
+                          "steps": cfg.steps, "revisits": cfg.revisits, "rooms": {}}
     for room_name in rooms:
         room = load_room(room_name, Path(scenes_dir) / room_name, Path(renders_dir) / room_name,
                          Path(samples_dir) / room_name, base, params.samples, cfg.jobs,
                          progress=progress)
         starts = round_starts(room.n_views, cfg.starts, base.seed, room_name, round_name)
         arrays, s = collect_room(room, strategies, labels, starts, cfg.steps, base.seed,
-                                 params.samples.tie_break, cfg.jobs, progress)
+                                 params.samples.tie_break, cfg.jobs, progress, cfg.revisits)
         rel = f"{round_name}/{room_name}/{ONPOLICY_FILE}"
         write_onpolicy(out_dir / rel, arrays, {
             "room": room_name, "round": round_name, "policies": labels, "seed": base.seed,
-            "steps": cfg.steps, "n_views": room.n_views, "depth_max_m": base.depth_max_m,
+            "steps": cfg.steps, "revisits": cfg.revisits, "n_views": room.n_views,
+            "depth_max_m": base.depth_max_m,
             "tie_break": params.samples.tie_break,
             "params_hash": section_hash(cfg) + section_hash(base)})
         files[room_name] = rel

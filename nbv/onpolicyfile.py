@@ -29,7 +29,7 @@ key               shape            dtype    meaning
 ================  ===============  =======  ===================================================
 
 Attributes: ``schema``, ``room``, ``round``, ``policies`` (JSON list), ``seed``,
-``steps``, ``n_views``, ``depth_max_m``, ``tie_break``, ``params_hash``,
+``steps``, ``revisits``, ``n_views``, ``depth_max_m``, ``tie_break``, ``params_hash``,
 ``code_version``.
 
 The state of a row is the union of the views its mask holds (``nbv.volume``: the

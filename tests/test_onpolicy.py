@@ -32,7 +32,7 @@ from nbv.render import render_views
 from nbv.room_volume import observe_room
 from nbv.samples import reference_sample, view_inputs
 from nbv.scenes import build_scene
-from nbv.strategies import build_strategies
+from nbv.strategies import Strategy, build_strategies
 from nbv.utility import utility_input
 from nbv.views import make_view_graph
 from nbv.volume import make_grid, sphere_free_voxels
@@ -269,3 +269,34 @@ def test_rounds_aggregate(tmp_path, fx, models_dir, params, monkeypatch):
     assert attrs["round"] == "r2" and attrs["policies"] == ["CNN5D@r1"]
     assert len(a2["view"]) <= 6 and json.loads(
         (tmp_path / "d2" / "r2" / "summary.json").read_text())["round"] == "r2"
+
+
+class GoBack(Strategy):
+    """Scores highest the move back to the previous view: a two-view cycle when allowed."""
+
+    name = "GoBack"
+
+    def reset(self, room, start, seed):
+        super().reset(room, start, seed)
+        self.previous = None
+
+    def scores(self, view, state):
+        s = np.zeros(4)
+        if self.previous is not None:
+            s[self.room.graph.move[view] == self.previous] = 1.0
+        self.previous = view
+        return s
+
+
+def test_revisit_rule_of_the_runs(fx):
+    """``onpolicy.revisits``: the simulator's rule. A policy that always steps back
+    revisits at almost every move under ``allow`` (its cycle holds two states, each
+    kept once); under ``avoid`` it moves onto unvisited views and leaves a state per
+    decision."""
+    starts = [161, 202]
+    runs = {rule: collect_room(fx["room"], [GoBack()], ["GoBack"], starts, STEPS, SEED,
+                               "first", revisits=rule)[1]["policies"]["GoBack"]
+            for rule in ("allow", "avoid")}
+    assert runs["allow"]["revisit_share"] > 0.9 and runs["allow"]["states_kept"] <= 2 * 3
+    assert runs["avoid"]["revisit_share"] < 0.2
+    assert runs["avoid"]["states_kept"] > 0.8 * 2 * STEPS
