@@ -53,7 +53,13 @@ samples:
   all_zero: flag             # all-zero gains: flag (the dataset drops them) | drop here
   max_grid_voxels: 200000000 # memory bound of the dense grid (about 3 bytes a voxel)
   jobs: 1                    # worker processes per room; 1 = in-process
-  scheduler: null            # Dask scheduler address (tcp://host:8786); null = local
+
+cluster:                     # where render, samples and explore's runs compute; never
+                             # what: no stage's DVC parameter (README "A Dask cluster")
+  scheduler: null            # Dask scheduler address (tcp://host:8786 | tls://host:8786); null = here
+  tls_ca_file: null          # PEM files of a tls:// scheduler; null = Dask's own config
+  tls_client_cert: null      #   (distributed.comm.tls.ca-file, .client.cert, .client.key)
+  tls_client_key: null
 
 dataset:                     # balanced, split HDF5 shards (docs/dataset-schema.md)
   train_rooms: [room_000, room_001, room_002]  # never an exploration room

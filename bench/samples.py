@@ -62,7 +62,7 @@ def main() -> None:
     os.chdir(ROOT)
     params = load_params(args.params)
     base = params.base
-    cfg = dataclasses.replace(params.samples, jobs=1, scheduler=None)
+    cfg = dataclasses.replace(params.samples, jobs=1)
     room = args.room or params.rooms[0]
     frames, bounds = load_room(room, params)
 

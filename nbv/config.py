@@ -15,6 +15,7 @@ from .config_data import (  # noqa: F401  (re-exported: one import for the whole
     DATA_SECTIONS,
     SECTIONS,
     Base,
+    Cluster,
     ConfigError,
     DataParams,
     MeshRoom,
@@ -248,6 +249,7 @@ class Params:
     scenes: Scenes
     render: Render
     samples: Samples
+    cluster: Cluster
     dataset: Dataset
     train: Train
     evaluate: Evaluate

@@ -6,7 +6,7 @@ naming the key (``render.backend: expected one of ...``). Range checks live in
 each dataclass's ``validate`` method, so a stage never sees an impossible value.
 
 This module holds the sections of the data stages (``base``, ``rooms``, ``scenes``,
-``render``, ``samples``) and ``load_data_params``, which validates those sections and
+``render``, ``samples``, ``cluster``) and ``load_data_params``, which validates those sections and
 only the names of the others. The learning sections (``dataset``, ``train``,
 ``evaluate``, ``explore``) and the whole file live in ``nbv.config``. The split keeps a
 change to a learning parameter's code from rerunning the scenes, render and samples
@@ -28,10 +28,10 @@ import yaml
 
 from .camera import Camera
 
-SECTIONS = ("base", "rooms", "scenes", "render", "samples", "dataset", "train", "evaluate",
-            "explore")
+SECTIONS = ("base", "rooms", "scenes", "render", "samples", "cluster", "dataset", "train",
+            "evaluate", "explore")
 """Every top-level key of ``params.yaml``, in file order."""
-DATA_SECTIONS = SECTIONS[:5]
+DATA_SECTIONS = SECTIONS[:6]
 """The sections the data stages (scenes, render, samples) read."""
 
 
@@ -184,8 +184,6 @@ class Samples:
     """Memory bound of the dense voxel grid (3 bytes a voxel at peak)."""
     jobs: int
     """Worker processes per room (fork); 1 = in-process."""
-    scheduler: str | None
-    """Dask distributed scheduler address (tcp://host:8786); null = local processes."""
 
     def validate(self, key: str) -> None:
         if not self.levels:
@@ -203,6 +201,44 @@ class Samples:
 
 
 @dataclass(frozen=True)
+class Cluster:
+    """Where the heavy work of render, samples and explore runs; never what it computes
+    (no stage lists this section as a DVC parameter, no output records it)."""
+
+    scheduler: str | None
+    """Dask distributed scheduler address (``tcp://host:8786``, ``tls://host:8786``);
+    null = this machine (``render.jobs``, ``samples.jobs``, ``explore.jobs``)."""
+    tls_ca_file: str | None
+    """PEM file of the authority that signed the scheduler's and workers' certificates;
+    null (with the two below) = Dask's own configuration (``distributed.comm.tls``)."""
+    tls_client_cert: str | None
+    """PEM certificate this client presents (it may hold the key too)."""
+    tls_client_key: str | None
+    """PEM private key of ``tls_client_cert``, when not in that file."""
+
+    def validate(self, key: str) -> None:
+        s = self.scheduler
+        if s is not None and "://" not in s:
+            raise ConfigError(f"{key}.scheduler: expected an address like tcp://host:8786 "
+                              f"or tls://host:8786, got {s!r}")
+        files = {n: getattr(self, n) for n in ("tls_ca_file", "tls_client_cert",
+                                               "tls_client_key")}
+        given = [n for n, v in files.items() if v is not None]
+        if not given:
+            return
+        if s is None or not s.startswith("tls://"):
+            raise ConfigError(f"{key}.{given[0]}: TLS files need a tls:// scheduler, "
+                              f"got scheduler {s!r}")
+        for n in ("tls_ca_file", "tls_client_cert"):
+            if files[n] is None:
+                raise ConfigError(f"{key}.{n}: missing (a TLS client needs tls_ca_file and "
+                                  "tls_client_cert)")
+        for n in given:
+            if not Path(files[n]).is_file():
+                raise ConfigError(f"{key}.{n}: {files[n]}: file not found")
+
+
+@dataclass(frozen=True)
 class DataParams:
     """The sections of ``params.yaml`` the data stages read (``DATA_SECTIONS``)."""
 
@@ -212,6 +248,7 @@ class DataParams:
     scenes: Scenes
     render: Render
     samples: Samples
+    cluster: Cluster
 
     def validate(self, key: str) -> None:
         if not self.rooms:

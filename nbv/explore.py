@@ -31,6 +31,7 @@ curve over steps 0..steps normalised to [0, 1]; NextBestPath's AUC).
 
 from __future__ import annotations
 
+import copy
 import time
 from dataclasses import dataclass
 
@@ -152,15 +153,19 @@ def run_episode(room: ExploreRoom, strategy: Strategy, start: int, steps: int, s
 
 
 def _run_start(shared: dict, start: int) -> list[Episode]:
+    # a copy per task: a strategy keeps its run's state, and a Dask worker runs several
+    # tasks at once in threads, all reading one ``shared``
+    strategies = copy.deepcopy(shared["strategies"])
     return [run_episode(shared["room"], s, start, shared["steps"], shared["seed"])
-            for s in shared["strategies"]]
+            for s in strategies]
 
 
 def run_room(room: ExploreRoom, strategies: list[Strategy], starts, steps: int, seed: int,
-             jobs: int = 1, progress: bool = False) -> list[Episode]:
+             jobs: int = 1, progress: bool = False, scheduler=None) -> list[Episode]:
     """Every strategy from every start of one room, in (start, strategy) order. With
-    ``jobs`` > 1 the starts are spread over forked workers; the episodes are identical
-    (decision times aside)."""
+    ``jobs`` > 1 the starts are spread over forked workers, with a ``scheduler``
+    (``nbv.runner.map_chunks``) over a Dask cluster, one task per start; the episodes
+    are identical (decision times aside)."""
     from tqdm import tqdm
 
     from .runner import map_chunks
@@ -169,7 +174,7 @@ def run_room(room: ExploreRoom, strategies: list[Strategy], starts, steps: int, 
         check_start(room, s)
     starts = [int(s) for s in starts]
     shared = {"room": room, "strategies": strategies, "steps": steps, "seed": seed}
-    if jobs <= 1:
+    if jobs <= 1 and not scheduler:
         out = []
         with tqdm(total=len(starts) * len(strategies), desc=f"explore {room.name}", unit="run",
                   disable=not progress, mininterval=1.0) as bar:
@@ -181,7 +186,8 @@ def run_room(room: ExploreRoom, strategies: list[Strategy], starts, steps: int, 
         return out
     with tqdm(total=len(starts), desc=f"explore {room.name}", unit="start",
               disable=not progress, mininterval=1.0) as bar:
-        parts = map_chunks(_run_start, shared, starts, jobs, progress=lambda i: bar.update(1))
+        parts = map_chunks(_run_start, shared, starts, jobs, scheduler,
+                           progress=lambda i: bar.update(1))
     return [e for p in parts for e in p]
 
 

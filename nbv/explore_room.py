@@ -82,15 +82,16 @@ def make_room(name: str, depth_m: np.ndarray, graph: ViewGraph, camera: Camera,
 
 
 def load_room(name: str, scene_dir, render_dir, samples_dir, base, samples_cfg, jobs: int = 1,
-              progress: bool = False) -> ExploreRoom:
+              progress: bool = False, scheduler=None) -> ExploreRoom:
     """Read a room's render and dome, observe every frame once (as the samples stage
-    does, ``samples`` parameters) and check that the observations give the stored dome."""
+    does, ``samples`` parameters; on ``jobs`` local processes or a Dask ``scheduler``)
+    and check that the observations give the stored dome."""
     scene = read_scene(scene_dir)
     frames = read_frames(Path(render_dir) / FRAMES_FILE)
     dome_path = Path(samples_dir) / DOME_FILE
     grid, dome = read_dome(dome_path)
-    cfg = dataclasses.replace(samples_cfg, jobs=jobs, scheduler=None)
-    vol = room_volume(frames, scene.bounds_m, base, cfg, progress=progress)
+    cfg = dataclasses.replace(samples_cfg, jobs=jobs)
+    vol = room_volume(frames, scene.bounds_m, base, cfg, progress=progress, scheduler=scheduler)
     if (vol.grid.shape != grid.shape or not np.array_equal(vol.grid.origin_index, grid.origin_index)
             or vol.grid.voxel_size_m != grid.voxel_size_m):
         raise ExploreError(f"{dome_path}: grid {grid.shape} differs from the one the room's "

@@ -13,7 +13,9 @@ OpenCV (x right, y down, z forward); poses are ``T_world_cam``.
 
 from __future__ import annotations
 
+import hashlib
 import os
+import threading
 from typing import Protocol
 
 import numpy as np
@@ -144,32 +146,36 @@ def make_renderer(mesh: trimesh.Trimesh, camera: Camera, depth_min_m: float, dep
 # --------------------------------------------------------------------------- #
 # Rendering every view of a room, optionally over worker processes
 # --------------------------------------------------------------------------- #
-_RENDERERS: dict = {}
+_LOCAL = threading.local()
 
 
 def _render_chunk(shared: dict, job) -> np.ndarray:
-    """Depth of one chunk of poses; a worker builds its renderer for ``shared`` once
-    (a spawned worker holds one ``shared`` for its whole life)."""
-    key = id(shared)
-    if key not in _RENDERERS:
-        _RENDERERS.clear()
+    """Depth of one chunk of poses. Each thread of a worker builds its renderer for
+    ``shared`` once and keeps it while ``shared["key"]`` (a digest of the mesh and the
+    settings) is unchanged: a Dask worker lives across rooms and runs tasks in several
+    threads (an OpenGL context and Open3D's ray buffer serve one thread)."""
+    if getattr(_LOCAL, "key", None) != shared["key"]:
+        if hasattr(getattr(_LOCAL, "renderer", None), "close"):
+            _LOCAL.renderer.close()  # an OpenGL context of an earlier room
+        _LOCAL.key = _LOCAL.renderer = None
         mesh = trimesh.Trimesh(vertices=shared["vertices"], faces=shared["faces"], process=False)
-        _RENDERERS[key] = make_renderer(mesh, shared["camera"], shared["depth_min_m"],
+        _LOCAL.renderer = make_renderer(mesh, shared["camera"], shared["depth_min_m"],
                                         shared["depth_max_m"], shared["backend"],
                                         shared["platform"], nthreads=1)
-    r = _RENDERERS[key]
-    return np.stack([r.render(T) for T in job])
+        _LOCAL.key = shared["key"]
+    return np.stack([_LOCAL.renderer.render(T) for T in job])
 
 
 def render_views(mesh: trimesh.Trimesh, T_world_cam: np.ndarray, camera: Camera,
                  depth_min_m: float, depth_max_m: float, backend: str = "open3d",
                  pyrender_platform: str = "osmesa", jobs: int = 1, progress: bool = False,
-                 desc: str = "render") -> np.ndarray:
+                 desc: str = "render", scheduler=None) -> np.ndarray:
     """Render every pose: (N, H, W) float32 z-depth, metres, 0 = no return.
 
     ``jobs`` > 1 spreads the views over that many worker processes (each builds
-    its own renderer; Open3D then uses one thread per worker). The result does not
-    depend on ``jobs``.
+    its own renderer; Open3D then uses one thread per worker); a ``scheduler``
+    (``nbv.runner.map_chunks``) sends chunks of 16 views to a Dask cluster instead.
+    The result depends on neither.
     """
     from tqdm import tqdm
 
@@ -177,7 +183,7 @@ def render_views(mesh: trimesh.Trimesh, T_world_cam: np.ndarray, camera: Camera,
     assert T.ndim == 3 and T.shape[1:] == (4, 4), T.shape
     out = np.empty((len(T), camera.height, camera.width), dtype=np.float32)
     bar = tqdm(total=len(T), desc=desc, unit="view", disable=not progress, mininterval=1.0)
-    if jobs <= 1:
+    if jobs <= 1 and not scheduler:
         r = make_renderer(mesh, camera, depth_min_m, depth_max_m, backend, pyrender_platform)
         for i, pose in enumerate(T):
             out[i] = r.render(pose)
@@ -190,7 +196,13 @@ def render_views(mesh: trimesh.Trimesh, T_world_cam: np.ndarray, camera: Camera,
         shared = {"vertices": np.asarray(mesh.vertices), "faces": np.asarray(mesh.faces),
                   "camera": camera, "depth_min_m": depth_min_m, "depth_max_m": depth_max_m,
                   "backend": backend, "platform": pyrender_platform}
+        digest = hashlib.sha256(repr({k: v for k, v in shared.items()
+                                      if k not in ("vertices", "faces")}).encode())
+        for k in ("vertices", "faces"):
+            digest.update(np.ascontiguousarray(shared[k]).tobytes())
+        shared["key"] = digest.hexdigest()
         parts = map_chunks(_render_chunk, shared, [T[s:s + chunk] for s in starts], jobs,
+                           scheduler,
                            progress=lambda i: bar.update(min(chunk, len(T) - starts[i])),
                            start_method="spawn")
         for s, depth in zip(starts, parts):

@@ -38,7 +38,7 @@ def _observe_chunk(shared: dict | None, task: dict) -> tuple[list, list]:
 
 def observe_room(grid: Grid, depth_m: np.ndarray, T_world_cam: np.ndarray, camera: Camera,
                  depth_max_m: float, pixel_stride: int, sphere_free: np.ndarray, jobs: int = 1,
-                 scheduler: str | None = None, progress: bool = False,
+                 scheduler=None, progress: bool = False,
                  chunk: int = 32) -> FrameObservations:
     """Every frame's observation, spread like ``map_chunks``. On a Dask cluster each
     task carries only its own frames' depth."""
@@ -73,20 +73,23 @@ class RoomVolume:
     obs: FrameObservations
 
 
-def room_volume(frames, bounds_m: np.ndarray, base, cfg, progress: bool = False) -> RoomVolume:
+def room_volume(frames, bounds_m: np.ndarray, base, cfg, progress: bool = False,
+                scheduler=None) -> RoomVolume:
     """Build the grid of a room and observe every frame once.
 
     Args:
         frames: ``nbv.frames.Frames`` of the room.
         bounds_m: (2, 3) mesh bounds.
         base, cfg: the ``base`` and ``samples`` sections of params.yaml.
+        scheduler: a Dask cluster for the frames (``nbv.runner.map_chunks``); None: local,
+            ``cfg.jobs`` worker processes.
     """
     centre = np.asarray(frames.attrs["centre_m"], dtype=np.float64)
     grid = make_grid(bounds_m, centre, base.sphere.radius_m, base.depth_max_m, frames.camera,
                      base.voxel_size_m, cfg.max_grid_voxels)
     sphere = sphere_free_voxels(grid, centre, base.sphere.radius_m, cfg.free_margin_m)
     obs = observe_room(grid, frames.depth_m, frames.graph.T_world_cam, frames.camera,
-                       base.depth_max_m, cfg.pixel_stride, sphere, cfg.jobs, cfg.scheduler,
+                       base.depth_max_m, cfg.pixel_stride, sphere, cfg.jobs, scheduler,
                        progress)
     return RoomVolume(grid=grid, sphere_free=sphere, obs=obs)
 

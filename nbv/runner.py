@@ -4,9 +4,38 @@ results never depend on which."""
 
 from __future__ import annotations
 
-from typing import Callable, Literal
+from dataclasses import dataclass
+from typing import Any, Callable, Literal
 
 _SHARED: dict = {}
+
+
+@dataclass(frozen=True)
+class DaskScheduler:
+    """A Dask distributed scheduler to send the work to.
+
+    ``security`` is a ``distributed.security.Security`` (the client's side of a
+    ``tls://`` scheduler); None leaves it to Dask's configuration
+    (``distributed.comm.tls.*`` in a Dask config file or ``DASK_DISTRIBUTED__COMM__TLS__*``
+    environment variables)."""
+
+    address: str
+    security: Any = None
+
+    @classmethod
+    def from_config(cls, cluster) -> DaskScheduler | None:
+        """From the ``cluster`` section of params.yaml (``scheduler``, ``tls_ca_file``,
+        ``tls_client_cert``, ``tls_client_key``); None when ``scheduler`` is null."""
+        if not cluster.scheduler:
+            return None
+        security = None
+        if cluster.tls_ca_file or cluster.tls_client_cert:
+            from distributed.security import Security
+
+            security = Security(tls_ca_file=cluster.tls_ca_file,
+                                tls_client_cert=cluster.tls_client_cert,
+                                tls_client_key=cluster.tls_client_key, require_encryption=True)
+        return cls(cluster.scheduler, security)
 
 
 def _set_shared(shared) -> None:
@@ -18,15 +47,20 @@ def _call_shared(args):
     return fn(_SHARED["data"], chunk)
 
 
-def map_chunks(fn: Callable, shared, chunks: list, jobs: int = 1, scheduler: str | None = None,
+def map_chunks(fn: Callable, shared, chunks: list, jobs: int = 1,
+               scheduler: str | DaskScheduler | None = None,
                progress: Callable[[int], None] | None = None,
                start_method: Literal["fork", "spawn"] = "fork") -> list:
     """``[fn(shared, chunk) for chunk in chunks]``, in order.
 
     In this process when ``jobs`` <= 1; over ``jobs`` worker processes otherwise
     (``fork``: ``shared`` is inherited, not pickled; ``spawn``, for libraries that do
-    not survive a fork: ``shared`` is pickled once per worker); or on the Dask
-    scheduler at ``scheduler`` (``shared`` is scattered to every worker once).
+    not survive a fork: ``shared`` is pickled once per worker); or, whatever ``jobs``,
+    on the Dask scheduler ``scheduler`` (an address or a ``DaskScheduler``): ``shared``
+    is scattered to every worker once and each chunk is one task. A task whose worker
+    dies is run again on another (Dask's ``distributed.scheduler.allowed-failures``,
+    3 by default); an exception in ``fn`` is raised here. A Dask worker may run several
+    tasks at once in threads: ``fn`` must not keep per-process scratch state unguarded.
     ``fn`` must be a module-level function. ``progress(i)`` is called as chunk i
     finishes, in order.
     """
@@ -34,8 +68,12 @@ def map_chunks(fn: Callable, shared, chunks: list, jobs: int = 1, scheduler: str
     if scheduler:
         from dask.distributed import Client
 
-        with Client(scheduler) as client:
-            data = client.scatter(shared, broadcast=True)
+        if not isinstance(scheduler, DaskScheduler):
+            scheduler = DaskScheduler(str(scheduler))
+        with Client(scheduler.address, security=scheduler.security,
+                    set_as_default=False) as client:
+            # a list: scatter would send a dict's values one by one
+            [data] = client.scatter([shared], broadcast=True, hash=False)
             futures = client.map(fn, [data] * len(chunks), chunks, pure=False)
             out = []
             for i, fut in enumerate(futures):

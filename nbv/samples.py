@@ -17,13 +17,15 @@ straightforward path (integrate the history and the look-ahead frames from scrat
 tests and ``bench/samples.py`` require both to give identical arrays.
 
 Work is spread over views: ``jobs`` local worker processes (fork), or a Dask
-distributed cluster when ``scheduler`` names one; results do not depend on either.
+distributed cluster when a ``scheduler`` is given (params.yaml ``cluster``); results do
+not depend on either.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+import threading
 import zlib
 from dataclasses import dataclass
 
@@ -85,15 +87,19 @@ class RoomContext:
     tie_break: str
 
 
-_BITS: dict = {}
+_LOCAL = threading.local()
 
 
 def _bit_grids(n_voxels: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per-process scratch bit grids (all zero between views)."""
-    if _BITS.get("n") != n_voxels:
-        _BITS.update(n=n_voxels, free=np.zeros(n_voxels, np.uint16),
-                     occ=np.zeros(n_voxels, np.uint16))
-    return _BITS["free"], _BITS["occ"]
+    """Scratch bit grids of this thread (a Dask worker runs tasks in several threads),
+    all zero: each view clears what it set; a task that failed mid-view left them set."""
+    bits = getattr(_LOCAL, "bits", None)
+    if bits is None or len(bits[0]) != n_voxels:
+        bits = _LOCAL.bits = (np.zeros(n_voxels, np.uint16), np.zeros(n_voxels, np.uint16))
+    for b in bits:
+        if b.any():
+            b.fill(0)
+    return bits
 
 
 def process_views(ctx: RoomContext, views) -> dict[str, np.ndarray]:
@@ -155,9 +161,10 @@ def concat(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
-def room_samples(ctx: RoomContext, jobs: int = 1, scheduler: str | None = None,
+def room_samples(ctx: RoomContext, jobs: int = 1, scheduler=None,
                  progress: bool = False, chunk: int = 8) -> dict[str, np.ndarray]:
-    """Every sample of a room (all views), per-sample arrays in view order."""
+    """Every sample of a room (all views), per-sample arrays in view order; ``jobs``
+    and ``scheduler`` as ``nbv.runner.map_chunks``."""
     from tqdm import tqdm
 
     n = len(ctx.T_world_cam)
@@ -205,14 +212,15 @@ def reference_sample(depth_m: np.ndarray, T_world_cam: np.ndarray, camera: Camer
 # One room, end to end
 # --------------------------------------------------------------------------- #
 def build_room_samples(room: str, frames, vol: RoomVolume, base, cfg,
-                       progress: bool = False) -> dict[str, np.ndarray]:
-    """Every array of the room's samples file (``nbv.samplefile`` schema)."""
+                       progress: bool = False, scheduler=None) -> dict[str, np.ndarray]:
+    """Every array of the room's samples file (``nbv.samplefile`` schema); ``scheduler``:
+    a Dask cluster for the per-view work (``nbv.runner.map_chunks``)."""
     g = frames.graph
     ctx = RoomContext(room=room, obs=vol.obs, T_world_cam=g.T_world_cam, neighbours=g.neighbours,
                       move=g.move, move2=g.move2, levels=tuple(cfg.levels),
                       max_combinations=cfg.max_combinations, seed=base.seed,
                       depth_max_m=base.depth_max_m, tie_break=cfg.tie_break)
-    arrays = room_samples(ctx, cfg.jobs, cfg.scheduler, progress)
+    arrays = room_samples(ctx, cfg.jobs, scheduler, progress)
     if cfg.all_zero == "drop":
         keep = ~arrays["all_zero"]
         arrays = {k: a[keep] for k, a in arrays.items()}

@@ -62,15 +62,21 @@ class Scene:
 def load_mesh_file(path: str | Path, up_axis: str = "z", unit_scale: float = 1.0) -> trimesh.Trimesh:
     """Load any mesh trimesh reads (PLY, OBJ, GLB/glTF, STL, OFF) into the world frame.
 
-    A multi-part file (a GLB scene) is flattened into one mesh with its node
-    transforms applied. Raises SceneError naming the file when it is missing,
+    A multi-part file (a glTF scene graph) is flattened into one mesh with every node's
+    transform (translation, rotation, scale, down its parents) applied, instances
+    included; what is not a triangle mesh (points, lines) is dropped. Then ``up_axis``
+    (the file's up direction) is turned to +z and ``unit_scale`` applied. glTF is +y up
+    by definition (Habitat's HM3D, MP3D and Replica exports): such files take
+    ``up_axis: y``. Only geometry is read: glTF materials and textures (KTX2/Basis ones
+    included) are skipped. Raises SceneError naming the file when it is missing,
     unreadable, empty or has non-finite vertices.
     """
     path = Path(path)
     if not path.is_file():
         raise SceneError(f"{path}: mesh file not found")
+    gltf = {"skip_materials": True} if path.suffix.lower() in (".glb", ".gltf") else {}
     try:
-        loaded = trimesh.load(str(path), force="mesh", process=False)
+        loaded = trimesh.load(str(path), force="mesh", process=False, **gltf)
     except Exception as exc:  # trimesh raises many types for bad files
         raise SceneError(f"{path}: cannot read mesh ({type(exc).__name__}: {exc})") from None
     if not isinstance(loaded, trimesh.Trimesh):

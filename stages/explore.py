@@ -14,6 +14,7 @@ from nbv.explore_report import write_report
 from nbv.explore_room import ExploreError, load_room
 from nbv.frames import FramesError
 from nbv.io import atomic_dir
+from nbv.runner import DaskScheduler
 from nbv.scenefile import SceneError
 from nbv.volume import VolumeError
 from stages._common import exit_on, stage_args
@@ -27,6 +28,7 @@ def main(argv=None) -> None:
                               models="folder of the trained models (<model>/)",
                               out="output folder of the exploration benchmark")
     base, cfg = params.base, params.explore
+    scheduler = DaskScheduler.from_config(params.cluster)  # None: this machine, cfg.jobs
     import torch
 
     from nbv.checkpoint import CheckpointError
@@ -46,9 +48,9 @@ def main(argv=None) -> None:
         for i, name in enumerate(cfg.rooms):
             room = load_room(name, Path(args.scenes) / name, Path(args.renders) / name,
                              Path(args.samples) / name, base, params.samples, cfg.jobs,
-                             progress=True)
+                             progress=True, scheduler=scheduler)
             eps = run_room(room, strategies, cfg.starts, cfg.steps, base.seed, cfg.jobs,
-                           progress=True)
+                           progress=True, scheduler=scheduler)
             episodes += eps
             if i == 0:
                 traj = trajectories(room, eps, cfg.starts[0])
@@ -56,8 +58,9 @@ def main(argv=None) -> None:
     summaries = summarise(episodes, [s.name for s in strategies])
     context = {"rooms": list(cfg.rooms), "starts": list(cfg.starts), "steps": cfg.steps,
                "runs_per_strategy": len(cfg.rooms) * len(cfg.starts), "seed": base.seed,
-               "timing_note": (f"One torch thread, numba kernels single-threaded, "
-                               f"{cfg.jobs} worker process(es).")}
+               "timing_note": "One torch thread, numba kernels single-threaded, " + (
+                   f"{cfg.jobs} worker process(es)." if scheduler is None
+                   else "on a Dask cluster (cluster.scheduler).")}
     with atomic_dir(args.out) as tmp:
         write_report(tmp, episodes, summaries, skipped, cfg, context, traj)
     for s in summaries.values():
