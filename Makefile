@@ -25,6 +25,7 @@ bench: venv
 	$(BIN)/python bench/dataset.py
 	$(BIN)/python bench/train.py
 	$(BIN)/python bench/explore.py
+	$(BIN)/python bench/cluster.py
 
 venv: system-deps $(STAMP)
 

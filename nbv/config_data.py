@@ -6,8 +6,8 @@ naming the key (``render.backend: expected one of ...``). Range checks live in
 each dataclass's ``validate`` method, so a stage never sees an impossible value.
 
 This module holds the sections of the data stages (``base``, ``rooms``, ``scenes``,
-``render``, ``samples``, ``cluster``) and ``load_data_params``, which validates those sections and
-only the names of the others. The learning sections (``dataset``, ``train``,
+``render``, ``samples``, ``cluster``) and ``load_data_params``, which validates those
+sections and only the names of the others. The learning sections (``dataset``, ``train``,
 ``evaluate``, ``explore``) and the whole file live in ``nbv.config``. The split keeps a
 change to a learning parameter's code from rerunning the scenes, render and samples
 stages (DVC reruns a stage when any module it imports changes).

@@ -4,10 +4,15 @@ results never depend on which."""
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import Any, Callable, Literal
 
 _SHARED: dict = {}
+
+
+class ClusterError(RuntimeError):
+    """The Dask scheduler cannot be reached or refused the connection (names it)."""
 
 
 @dataclass(frozen=True)
@@ -70,11 +75,21 @@ def map_chunks(fn: Callable, shared, chunks: list, jobs: int = 1,
 
         if not isinstance(scheduler, DaskScheduler):
             scheduler = DaskScheduler(str(scheduler))
-        with Client(scheduler.address, security=scheduler.security,
-                    set_as_default=False) as client:
-            # a list: scatter would send a dict's values one by one
+        try:
+            client = Client(scheduler.address, security=scheduler.security,
+                            set_as_default=False)
+        except (OSError, TypeError, ValueError) as exc:  # unreachable, refused, no TLS
+            raise ClusterError(f"cluster.scheduler {scheduler.address}: cannot connect "
+                               f"({type(exc).__name__}: {exc})") from None
+        with client:
+            # a list: scatter would send a dict's values one by one. Replicated on every
+            # worker, it survives the loss of all workers but one; the chunks travel in
+            # the tasks (scattered, a chunk would die with its worker)
             [data] = client.scatter([shared], broadcast=True, hash=False)
-            futures = client.map(fn, [data] * len(chunks), chunks, pure=False)
+            with warnings.catch_warnings():
+                for large in ("Large object", "Sending large graph"):  # chunks of depth
+                    warnings.filterwarnings("ignore", large, UserWarning)
+                futures = client.map(fn, [data] * len(chunks), chunks, pure=False)
             out = []
             for i, fut in enumerate(futures):
                 out.append(fut.result())

@@ -14,7 +14,7 @@ from nbv.explore_report import write_report
 from nbv.explore_room import ExploreError, load_room
 from nbv.frames import FramesError
 from nbv.io import atomic_dir
-from nbv.runner import DaskScheduler
+from nbv.runner import ClusterError, DaskScheduler
 from nbv.scenefile import SceneError
 from nbv.volume import VolumeError
 from stages._common import exit_on, stage_args
@@ -37,7 +37,7 @@ def main(argv=None) -> None:
     torch.set_num_threads(1)  # decisions are timed on one core
     t0 = time.perf_counter()
     with exit_on(ConfigError, ExploreError, SceneError, FramesError, VolumeError,
-                 CheckpointError, OSError):
+                 CheckpointError, ClusterError, OSError):
         strategies, skipped = build_strategies(cfg.strategies, cfg, args.models,
                                                params.train.mlp_weights_path)
         for name, why in skipped.items():

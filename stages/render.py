@@ -8,7 +8,7 @@ from nbv.config_data import load_data_params, section_hash
 from nbv.frames import FRAMES_FILE, write_frames
 from nbv.io import atomic_dir
 from nbv.render import render_views
-from nbv.runner import DaskScheduler
+from nbv.runner import ClusterError, DaskScheduler
 from nbv.scenefile import SceneError, read_scene
 from nbv.views import make_view_graph
 from stages._common import exit_on, stage_args
@@ -25,10 +25,11 @@ def main(argv=None) -> None:
     sph = base.sphere
     graph = make_view_graph(scene.centre_m, sph.radius_m, sph.neighbour_radius_m, sph.subdivisions)
     t0 = time.perf_counter()
-    depth = render_views(scene.mesh, graph.T_world_cam, base.camera, base.depth_min_m,
-                         base.depth_max_m, cfg.backend, cfg.pyrender_platform, cfg.jobs,
-                         progress=True, desc=f"render {args.room}",
-                         scheduler=DaskScheduler.from_config(params.cluster))
+    with exit_on(ClusterError):
+        depth = render_views(scene.mesh, graph.T_world_cam, base.camera, base.depth_min_m,
+                             base.depth_max_m, cfg.backend, cfg.pyrender_platform, cfg.jobs,
+                             progress=True, desc=f"render {args.room}",
+                             scheduler=DaskScheduler.from_config(params.cluster))
     seconds = time.perf_counter() - t0
     attrs = {"room": args.room, "backend": cfg.backend, "depth_min_m": base.depth_min_m,
              "depth_max_m": base.depth_max_m, "centre_m": scene.centre_m,

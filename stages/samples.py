@@ -8,7 +8,7 @@ from nbv.config_data import load_data_params, section_hash
 from nbv.frames import FRAMES_FILE, FramesError, read_frames
 from nbv.io import atomic_dir, write_json
 from nbv.room_volume import DOME_FILE, room_volume, write_dome
-from nbv.runner import DaskScheduler
+from nbv.runner import ClusterError, DaskScheduler
 from nbv.samplefile import SAMPLES_FILE, write_samples
 from nbv.samples import build_room_samples, summarise
 from nbv.scenefile import SceneError, read_scene
@@ -25,12 +25,12 @@ def main(argv=None) -> None:
     base, cfg = params.base, params.samples
     scheduler = DaskScheduler.from_config(params.cluster)  # None: this machine, cfg.jobs
     t0 = time.perf_counter()
-    with exit_on(SceneError, FramesError, VolumeError):
+    with exit_on(SceneError, FramesError, VolumeError, ClusterError):
         scene = read_scene(args.scene)
         frames = read_frames(f"{args.render}/{FRAMES_FILE}")
         vol = room_volume(frames, scene.bounds_m, base, cfg, progress=True, scheduler=scheduler)
-    arrays = build_room_samples(args.room, frames, vol, base, cfg, progress=True,
-                                scheduler=scheduler)
+        arrays = build_room_samples(args.room, frames, vol, base, cfg, progress=True,
+                                    scheduler=scheduler)
     summary = summarise(arrays, vol)
     seconds = round(time.perf_counter() - t0, 1)  # printed, not stored: outputs are
     # a function of their inputs and parameters (README, "Same inputs, same bytes")

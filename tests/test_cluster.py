@@ -7,16 +7,19 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
 import threading
 import time
 from pathlib import Path
 
+import dask
 import pytest
 from distributed import Client, LocalCluster
 from distributed.security import Security
 
 from nbv.config import ConfigError, load_params
-from nbv.runner import DaskScheduler, map_chunks
+from nbv.runner import ClusterError, DaskScheduler, map_chunks
+from nbv.scenes import build_scene, write_scene
 
 from .conftest import MORSE, write_params
 
@@ -173,8 +176,8 @@ def test_a_tls_scheduler_with_the_params_certificates(local, tmp_path):
                       security=sec, dashboard_address=None) as cluster:
         address = cluster.scheduler_address
         assert address.startswith("tls://")
-        with pytest.raises(Exception, match="TLS|tls|ssl"):  # no certificates: refused
-            map_chunks(_double, None, [1, 2], scheduler=address)
+        with pytest.raises(ClusterError, match=f"cluster.scheduler {address}: cannot connect"):
+            map_chunks(_double, None, [1, 2], scheduler=address)  # no certificates: refused
         params = _params(tmp_path / "tls", address,
                          **{k: str(tmp_path / f"{k}.pem") for k in files})
         scheduler = DaskScheduler.from_config(load_params(params).cluster)
@@ -200,3 +203,18 @@ def test_bad_cluster_settings_name_the_key(tmp_path, change, message):
     path = write_params(tmp_path, lambda raw: raw["cluster"].update(change))
     with pytest.raises(ConfigError, match=message):
         load_params(path)
+
+
+def test_an_unreachable_scheduler_fails_the_stage_naming_it(tmp_path):
+    from stages import render
+
+    with socket.socket() as sock:  # a free port: nobody listens on it
+        sock.bind(("127.0.0.1", 0))
+        address = f"tcp://127.0.0.1:{sock.getsockname()[1]}"
+    params = _params(tmp_path, address)
+    write_scene(build_scene("room_000", load_params(params)), tmp_path / "scene")
+    with dask.config.set({"distributed.comm.timeouts.connect": "2s"}):
+        with pytest.raises(SystemExit, match=f"error: cluster.scheduler {address}: cannot connect"):
+            render.main(["--params", str(params), "--room", "room_000", "--scene",
+                         str(tmp_path / "scene"), "--out", str(tmp_path / "out")])
+    assert not (tmp_path / "out").exists()
