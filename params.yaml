@@ -33,7 +33,7 @@ scenes:
     room_001: {seed: 1, shape: L}
     room_002: {seed: 2, shape: auto}
     room_003: {seed: 3, shape: auto}
-    room_004: {seed: 4, shape: auto}
+    room_004: {seed: 6, shape: auto}  # seed 4 puts a wall 0.09 mm from a voxel face
     room_005: {seed: 5, shape: auto}
   mesh_rooms:                # name: {path, up_axis, unit_scale, centre_m (null = automatic)}
     morse: {path: tests/data/morse_apartment.ply, up_axis: z, unit_scale: 1.0, centre_m: null}
@@ -109,3 +109,5 @@ explore:                     # the exploration benchmark (docs/exploration.md)
   close_margin: 0.02         # findings: final coverages this close count as "close"
   approach_ratio: 0.9        # findings: "approaches OracleDepth2" = at least 90% of its final
   jobs: 1                    # worker processes over (room, start) runs; 1 = in-process
+  revisits: allow            # allow (the paper's protocol) | avoid: prefer moves to unvisited views
+  ours: null                 # quality metrics: our model vs CNN5D; null = best learned but CNN5D
