@@ -15,6 +15,7 @@ from .config_data import (  # noqa: F401  (re-exported: one import for the whole
     DATA_SECTIONS,
     SECTIONS,
     Base,
+    Cluster,
     ConfigError,
     DataParams,
     MeshRoom,
@@ -349,6 +350,7 @@ class Params:
     scenes: Scenes
     render: Render
     samples: Samples
+    cluster: Cluster
     dataset: Dataset
     train: Train
     evaluate: Evaluate

@@ -4,9 +4,43 @@ results never depend on which."""
 
 from __future__ import annotations
 
-from typing import Callable, Literal
+import warnings
+from dataclasses import dataclass
+from typing import Any, Callable, Literal
 
 _SHARED: dict = {}
+
+
+class ClusterError(RuntimeError):
+    """The Dask scheduler cannot be reached or refused the connection (names it)."""
+
+
+@dataclass(frozen=True)
+class DaskScheduler:
+    """A Dask distributed scheduler to send the work to.
+
+    ``security`` is a ``distributed.security.Security`` (the client's side of a
+    ``tls://`` scheduler); None leaves it to Dask's configuration
+    (``distributed.comm.tls.*`` in a Dask config file or ``DASK_DISTRIBUTED__COMM__TLS__*``
+    environment variables)."""
+
+    address: str
+    security: Any = None
+
+    @classmethod
+    def from_config(cls, cluster) -> DaskScheduler | None:
+        """From the ``cluster`` section of params.yaml (``scheduler``, ``tls_ca_file``,
+        ``tls_client_cert``, ``tls_client_key``); None when ``scheduler`` is null."""
+        if not cluster.scheduler:
+            return None
+        security = None
+        if cluster.tls_ca_file or cluster.tls_client_cert:
+            from distributed.security import Security
+
+            security = Security(tls_ca_file=cluster.tls_ca_file,
+                                tls_client_cert=cluster.tls_client_cert,
+                                tls_client_key=cluster.tls_client_key, require_encryption=True)
+        return cls(cluster.scheduler, security)
 
 
 def _set_shared(shared) -> None:
@@ -18,15 +52,20 @@ def _call_shared(args):
     return fn(_SHARED["data"], chunk)
 
 
-def map_chunks(fn: Callable, shared, chunks: list, jobs: int = 1, scheduler: str | None = None,
+def map_chunks(fn: Callable, shared, chunks: list, jobs: int = 1,
+               scheduler: str | DaskScheduler | None = None,
                progress: Callable[[int], None] | None = None,
                start_method: Literal["fork", "spawn"] = "fork") -> list:
     """``[fn(shared, chunk) for chunk in chunks]``, in order.
 
     In this process when ``jobs`` <= 1; over ``jobs`` worker processes otherwise
     (``fork``: ``shared`` is inherited, not pickled; ``spawn``, for libraries that do
-    not survive a fork: ``shared`` is pickled once per worker); or on the Dask
-    scheduler at ``scheduler`` (``shared`` is scattered to every worker once).
+    not survive a fork: ``shared`` is pickled once per worker); or, whatever ``jobs``,
+    on the Dask scheduler ``scheduler`` (an address or a ``DaskScheduler``): ``shared``
+    is scattered to every worker once and each chunk is one task. A task whose worker
+    dies is run again on another (Dask's ``distributed.scheduler.allowed-failures``,
+    3 by default); an exception in ``fn`` is raised here. A Dask worker may run several
+    tasks at once in threads: ``fn`` must not keep per-process scratch state unguarded.
     ``fn`` must be a module-level function. ``progress(i)`` is called as chunk i
     finishes, in order.
     """
@@ -34,9 +73,23 @@ def map_chunks(fn: Callable, shared, chunks: list, jobs: int = 1, scheduler: str
     if scheduler:
         from dask.distributed import Client
 
-        with Client(scheduler) as client:
-            data = client.scatter(shared, broadcast=True)
-            futures = client.map(fn, [data] * len(chunks), chunks, pure=False)
+        if not isinstance(scheduler, DaskScheduler):
+            scheduler = DaskScheduler(str(scheduler))
+        try:
+            client = Client(scheduler.address, security=scheduler.security,
+                            set_as_default=False)
+        except (OSError, TypeError, ValueError) as exc:  # unreachable, refused, no TLS
+            raise ClusterError(f"cluster.scheduler {scheduler.address}: cannot connect "
+                               f"({type(exc).__name__}: {exc})") from None
+        with client:
+            # a list: scatter would send a dict's values one by one. Replicated on every
+            # worker, it survives the loss of all workers but one; the chunks travel in
+            # the tasks (scattered, a chunk would die with its worker)
+            [data] = client.scatter([shared], broadcast=True, hash=False)
+            with warnings.catch_warnings():
+                for large in ("Large object", "Sending large graph"):  # chunks of depth
+                    warnings.filterwarnings("ignore", large, UserWarning)
+                futures = client.map(fn, [data] * len(chunks), chunks, pure=False)
             out = []
             for i, fut in enumerate(futures):
                 out.append(fut.result())
