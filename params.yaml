@@ -35,8 +35,10 @@ scenes:
     room_003: {seed: 3, shape: auto}
     room_004: {seed: 4, shape: auto}
     room_005: {seed: 5, shape: auto}
-  mesh_rooms:                # name: {path, up_axis, unit_scale, centre_m (null = automatic)}
-    morse: {path: tests/data/morse_apartment.ply, up_axis: z, unit_scale: 1.0, centre_m: null}
+  mesh_rooms:                # name: {path, up_axis, unit_scale, centre_m (null = automatic),
+                             # winding: auto (decided from the mesh; reversed -> flipped) | keep | flip}
+    morse: {path: tests/data/morse_apartment.ply, up_axis: z, unit_scale: 1.0, centre_m: null,
+            winding: auto}
 
 render:
   backend: open3d            # open3d (Embree ray casting, CPU) | pyrender (OpenGL)

@@ -118,6 +118,9 @@ class MeshRoom:
     """Metres per mesh unit (0.001 for a mesh in millimetres)."""
     centre_m: tuple[float, float, float] | None = None
     """Capture centre in the normalised world frame; null chooses one automatically."""
+    winding: Literal["auto", "keep", "flip"] = "auto"
+    """Which way the faces point: auto decides from the mesh (``nbv.scenes.winding_vote``)
+    and flips a mesh whose faces point away from its rooms; keep or flip force it."""
 
     def validate(self, key: str) -> None:
         if not self.path:

@@ -17,6 +17,10 @@ def main(argv=None) -> None:
     with atomic_dir(args.out) as tmp:
         write_scene(scene, tmp)
     prov = scene.provenance
+    winding = prov.get("winding")
+    if winding and winding["decided"] == "flip":
+        print(f"{args.room}: faces flipped (winding: {winding['setting']}; "
+              f"{1 - winding['front_vote']:.0%} of the probe points saw mostly back faces)")
     print(f"{args.room}: {prov['n_faces']} faces, centre {prov['centre_m']} -> {args.out}")
 
 

@@ -31,6 +31,31 @@ def write_params(tmp_path: Path, mutate) -> Path:
     return path
 
 
+TINY = {"camera": {"width": 80, "height": 60, "fx": 65.05, "fy": 65.12, "cx": 38.77, "cy": 33.18},
+        "subdivisions": 1, "neighbour_radius_m": 0.15}
+
+
+def mesh_params(tmp_path, rooms: dict, tiny: bool = False, name: str = "params.yaml"):
+    """DataParams of the project's params.yaml with ``rooms`` ({name: mesh_rooms entry})
+    as the only rooms; ``tiny``: 80 x 60 pixels, 42 views, three levels."""
+    from nbv.config_data import load_data_params
+
+    def mutate(r):
+        r["rooms"] = list(rooms)
+        r["scenes"]["mesh_rooms"] = {k: {"up_axis": "z", "unit_scale": 1.0, "centre_m": None,
+                                         "winding": "auto", **v} for k, v in rooms.items()}
+        if tiny:
+            r["base"]["camera"] = TINY["camera"]
+            r["base"]["sphere"].update(subdivisions=TINY["subdivisions"],
+                                       neighbour_radius_m=TINY["neighbour_radius_m"])
+            r["samples"]["levels"] = [0.0, 0.5, 1.0]
+
+    folder = tmp_path / name.removesuffix(".yaml")
+    folder.mkdir(exist_ok=True)
+    path = write_params(folder, mutate)
+    return path, load_data_params(path)
+
+
 def params_section(name: str, **changes):
     """Section ``name`` of the project's params.yaml, as its typed dataclass, with
     ``changes`` applied (tests start from the defaults, which live in params.yaml only)."""

@@ -20,11 +20,11 @@ from nbv.checkpoint import CheckpointError, load_checkpoint
 from nbv.config import ConfigError, load_params
 from nbv.frames import FramesError, read_frames, write_frames
 from nbv.samplefile import SamplesError, read_samples
-from nbv.scenes import SceneError, load_mesh_file, validate_centre
+from nbv.scenes import SceneError, build_scene, load_mesh_file, validate_centre
 from nbv.shards import ShardError, read_shard
 from nbv.views import make_view_graph
 
-from .conftest import box_room, write_params
+from .conftest import box_room, mesh_params, write_params
 from .fixtures_samples import build_small_dataset, synthetic_depth, write_room_samples
 
 SWEEP = 120  # byte positions flipped per file
@@ -176,6 +176,76 @@ def test_bad_centre_names_the_mesh(centre, what):
     with pytest.raises(SceneError) as info:
         validate_centre(box_room(), centre, 0.35, 5.5, "rooms/box.ply")
     assert str(info.value).startswith("rooms/box.ply: ") and what in str(info.value)
+
+
+def _room_with(*parts):
+    import trimesh
+
+    return trimesh.util.concatenate([box_room(), *parts])
+
+
+def _wardrobe():
+    import trimesh
+
+    w = trimesh.creation.box(extents=(1.6, 1.6, 2.0))
+    w.apply_translation([0.5, 0.5, 1.0])
+    return w
+
+
+def _half_and_half():
+    from .test_winding import _half_and_half_box
+
+    return _half_and_half_box()
+
+
+def _floor_and_one_wall():
+    """An open scene: a floor and one wall (faces up and into the scene)."""
+    import trimesh
+
+    v = np.array([[-3, -3, 0], [3, -3, 0], [3, 3, 0], [-3, 3, 0], [-3, -3, 3], [-3, 3, 3]],
+                 dtype=float)
+    return trimesh.Trimesh(vertices=v, faces=[[0, 1, 2], [0, 2, 3], [0, 3, 5], [0, 5, 4]],
+                           process=False)
+
+
+# mesh, the room's entry, what the message must hold: the test that failed, its measured
+# figure, the key that would change it
+MESH_REFUSALS = {
+    "missing file": (None, {}, ["mesh file not found", "(scenes.mesh_rooms.r.path)"]),
+    "winding undecided": (_half_and_half, {}, [
+        "(winding test)", "50% see mostly front faces", "scenes.mesh_rooms.r.winding"]),
+    "centre outside": (box_room, {"centre_m": [9.0, 0.0, 1.5]}, [
+        "(bounds test)", "is outside the mesh bounds [-2.0, -2.5, 0.0]..[2.0, 2.5, 3.0]",
+        "change scenes.mesh_rooms.r.centre_m"]),
+    "centre too close": (box_room, {"centre_m": [1.8, 0.0, 1.5]}, [
+        "(clearance test)", "has 0.200 m clearance", "change scenes.mesh_rooms.r.centre_m"]),
+    "centre inside geometry": (lambda: _room_with(_wardrobe()), {"centre_m": [0.5, 0.5, 1.5]}, [
+        "(inside-geometry test: 95% of rays from it hit back faces",
+        "change scenes.mesh_rooms.r.centre_m", "scenes.mesh_rooms.r.winding"]),
+    "no room found": (_floor_and_one_wall, {}, [
+        "3600 have a surface below (floor test)", "3600 are not inside geometry",
+        "of horizontal directions (horizontal test; best 50%)",
+        "Check scenes.mesh_rooms.r.up_axis and scenes.mesh_rooms.r.unit_scale"]),
+    "room too small": (lambda: box_room((0.6, 0.6, 3.0)), {}, [
+        "(clearance test)", "has 0.250 m clearance", "give scenes.mesh_rooms.r.centre_m"]),
+    "bounds hold no grid point": (box_room, {"unit_scale": 0.001}, [
+        "bounds [-0.002, -0.002, 0.0]..[0.002, 0.002, 0.003] hold no candidate capture centre",
+        "scenes.mesh_rooms.r.unit_scale"]),
+}
+
+
+@pytest.mark.parametrize("case", list(MESH_REFUSALS))
+def test_mesh_room_refusal_names_the_test_its_figure_and_the_key(case, tmp_path):
+    make, entry, parts = MESH_REFUSALS[case]
+    path = tmp_path / "room.ply"
+    if make is not None:
+        make().export(str(path))
+    _, p = mesh_params(tmp_path, {"r": {"path": str(path), **entry}})
+    with pytest.raises(SceneError) as info:
+        build_scene("r", p)
+    message = str(info.value)
+    assert message.startswith(str(path)), message
+    assert all(part in message for part in parts), message
 
 
 def test_bad_params_name_the_file_and_key(tmp_path):
