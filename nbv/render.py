@@ -102,11 +102,15 @@ class PyrenderRenderer:
         self.depth_min_m, self.depth_max_m = depth_min_m, depth_max_m
         # pyrender's depth-only pass culls back faces whatever the material says,
         # so every triangle is drawn twice, once per winding (ray casting has no culling).
+        # Positions and indices only: depth needs no normals, and Mesh.from_trimesh's
+        # per-face normals and unshared vertices took 9 s at 1.5M faces (0.2 s this way).
         faces = np.asarray(mesh.faces)
-        both_sides = trimesh.Trimesh(vertices=np.asarray(mesh.vertices),
-                                     faces=np.concatenate([faces, faces[:, ::-1]]), process=False)
+        both_sides = pyrender.Primitive(
+            positions=np.asarray(mesh.vertices, dtype=np.float32),
+            indices=np.concatenate([faces, faces[:, ::-1]]).astype(np.uint32),
+            mode=pyrender.constants.GLTF.TRIANGLES)
         self.scene = pyrender.Scene()
-        self.scene.add(pyrender.Mesh.from_trimesh(both_sides, smooth=False))
+        self.scene.add(pyrender.Mesh([both_sides]))
         cam = pyrender.IntrinsicsCamera(camera.fx, camera.fy, camera.cx, camera.cy,
                                         znear=min(0.05, depth_min_m / 2), zfar=depth_max_m + 1.0)
         self.cam_node = self.scene.add(cam, pose=np.eye(4))
