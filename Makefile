@@ -25,6 +25,8 @@ bench: venv
 	$(BIN)/python bench/dataset.py
 	$(BIN)/python bench/train.py
 	$(BIN)/python bench/explore.py
+	$(BIN)/python bench/mesh_scale.py
+	$(BIN)/python bench/winding.py
 
 venv: system-deps $(STAMP)
 

@@ -257,3 +257,56 @@ def test_bad_params_fail_the_stage_with_the_key(project, tmp_path):
     assert out.returncode != 0
     assert "render.backend: expected one of" in out.stderr
     assert not (tmp_path / "out").exists()
+
+
+# --------------------------------------------------------------------------- #
+# A default mesh room written with every face reversed (README "Rooms": winding)
+# --------------------------------------------------------------------------- #
+def test_reversed_mesh_room_repros_to_the_same_samples(tmp_path):
+    """`dvc repro samples@morse` in a scratch project (80 x 60 pixels, 42 views), then
+    again with the room's path pointing at a copy of the file with every face reversed:
+    the scenes stage reruns, flips the faces back (and says so), and the render and the
+    samples come out with the same hashes."""
+    import numpy as np
+    import trimesh
+
+    work = tmp_path / "project"
+    work.mkdir()
+    for name in ["nbv", "stages", ".dvcignore"]:
+        src = ROOT / name
+        (shutil.copytree if src.is_dir() else shutil.copy)(src, work / name)
+    dvc = yaml.safe_load((ROOT / "dvc.yaml").read_text())
+    dvc.pop("plots", None)
+    dvc.pop("metrics", None)
+    (work / "dvc.yaml").write_text(yaml.safe_dump(dvc, sort_keys=False))
+    data = work / "tests" / "data"
+    data.mkdir(parents=True)
+    shutil.copy(ROOT / "tests" / "data" / "morse_apartment.ply", data)
+    mesh = trimesh.load(str(data / "morse_apartment.ply"), force="mesh", process=False)
+    trimesh.Trimesh(vertices=mesh.vertices, faces=np.asarray(mesh.faces)[:, ::-1],
+                    process=False).export(str(data / "morse_reversed.ply"))
+    p = yaml.safe_load((ROOT / "params.yaml").read_text())
+    p["base"]["camera"] = {"width": 80, "height": 60, "fx": 65.05, "fy": 65.12,
+                           "cx": 38.77, "cy": 33.18}
+    p["base"]["sphere"].update(subdivisions=1, neighbour_radius_m=0.15)
+    p["rooms"] = ["morse"]
+    p["scenes"]["procedural_rooms"] = {"room_000": {"seed": 0, "shape": "rect"}}
+    (work / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
+    _run(["git", "init", "-q"], work)
+    _run(["dvc", "init", "-q"], work)
+    _run(["dvc", "config", "core.analytics", "false"], work)
+    first_out = _run(["dvc", "repro", "samples@morse"], work)
+    first = _lock_outs(work)
+    p["scenes"]["mesh_rooms"]["morse"]["path"] = "tests/data/morse_reversed.ply"
+    (work / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
+    out = _run(["dvc", "repro", "samples@morse"], work)
+    second = _lock_outs(work)
+    assert "faces flipped" not in first_out
+    assert "morse: faces flipped (winding: auto;" in out
+    assert _ran_stages(out) == ["render@morse", "samples@morse", "scenes_mesh@morse"]
+    meta = json.loads((work / "data" / "scenes" / "morse" / "scene.json").read_text())
+    assert meta["winding"]["decided"] == "flip" and meta["winding"]["front_vote"] < 0.35
+    scenes = ("scenes_mesh@morse", "data/scenes/morse")
+    assert second[scenes] != first[scenes]  # scene.json: another file, hash and decision
+    for key in [("render@morse", "data/renders/morse"), ("samples@morse", "data/samples/morse")]:
+        assert second[key] == first[key], key
