@@ -18,7 +18,7 @@ JSON: {"faces", "load_s", "build_s", "o3d_ms_per_frame", "pyrender_ms_per_frame"
 "peak_gb", "stage_s", ...}, each per-mesh figure as {"native": ..., "scan": ...}.
 
     .venv/bin/python bench/mesh_scale.py [--room room_000] [--edge 0.045] [--frames 20]
-                                         [--subdivisions 2]
+                                         [--subdivisions 2] [--no-stages]
 """
 
 from __future__ import annotations
@@ -108,6 +108,8 @@ def main() -> None:
     p.add_argument("--frames", type=int, default=20, help="views timed per backend")
     p.add_argument("--subdivisions", type=int, default=2,
                    help="view sphere of the stage runs (2: 162 views, 3: 642)")
+    p.add_argument("--stages", action=argparse.BooleanOptionalAction, default=True,
+                   help="run the three stages (--no-stages: the in-process figures only)")
     args = p.parse_args()
     params = load_params(args.params)
     base = params.base
@@ -184,6 +186,10 @@ def main() -> None:
         result["bench_process_peak_gb"] = round(
             resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6, 2)
 
+        if not args.stages:
+            result["total_s"] = round(time.perf_counter() - t0, 1)
+            print(json.dumps(result))
+            return
         # the three stages on a params file with both meshes as mesh rooms
         raw = yaml.safe_load(Path(args.params).read_text())
         raw["rooms"] = list(MESHES)

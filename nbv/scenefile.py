@@ -70,7 +70,7 @@ def load_mesh_file(path: str | Path, up_axis: str = "z", unit_scale: float = 1.0
     if not path.is_file():
         raise SceneError(f"{path}: mesh file not found")
     try:
-        loaded = trimesh.load(str(path), force="mesh", process=False)
+        loaded = _load_one_mesh(path)
     except Exception as exc:  # trimesh raises many types for bad files
         raise SceneError(f"{path}: cannot read mesh ({type(exc).__name__}: {exc})") from None
     if not isinstance(loaded, trimesh.Trimesh):
@@ -82,6 +82,20 @@ def load_mesh_file(path: str | Path, up_axis: str = "z", unit_scale: float = 1.0
         raise SceneError(f"up_axis: expected one of {list(_UP_ROTATIONS)}, got {up_axis!r}")
     vertices = (vertices @ _UP_ROTATIONS[up_axis].T) * float(unit_scale)
     return trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
+
+
+def _load_one_mesh(path: Path):
+    """The file's geometry as one mesh. A file holding a single mesh at the identity is
+    taken as it is: flattening a scene copies and re-hashes the arrays (3 of the 5 s of
+    loading 1.5M faces)."""
+    scene = trimesh.load_scene(str(path), process=False)
+    nodes = scene.graph.nodes_geometry
+    if len(nodes) == 1:
+        transform, name = scene.graph[nodes[0]]
+        geometry = scene.geometry[name]
+        if isinstance(geometry, trimesh.Trimesh) and np.array_equal(transform, np.eye(4)):
+            return geometry
+    return scene.to_mesh()
 
 
 def check_mesh_arrays(vertices: np.ndarray, faces: np.ndarray, where: str) -> None:
