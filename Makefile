@@ -26,6 +26,8 @@ bench: venv
 	$(BIN)/python bench/train.py
 	$(BIN)/python bench/explore.py
 	$(BIN)/python bench/cluster.py
+	$(BIN)/python bench/mesh_scale.py
+	$(BIN)/python bench/winding.py
 
 venv: system-deps $(STAMP)
 
