@@ -48,6 +48,9 @@ from nbv.scenefile import load_mesh_file  # noqa: E402
 from nbv.scenes import build_scene, choose_centre, min_capture_clearance_m, winding_vote  # noqa: E402
 from nbv.views import make_view_graph  # noqa: E402
 
+sys.path.insert(0, str(ROOT / "bench"))
+from render import per_frame_ms  # noqa: E402  (bench/render.py: median ms a frame)
+
 JITTER_M = 0.002
 MESHES = ("native", "scan")
 
@@ -62,16 +65,6 @@ def scan_like(mesh: trimesh.Trimesh, max_edge_m: float, seed: int = 0) -> trimes
     rng = np.random.default_rng(seed)
     return trimesh.Trimesh(vertices=fine.vertices + rng.normal(0, JITTER_M, fine.vertices.shape),
                            faces=fine.faces, process=False)
-
-
-def per_frame_ms(renderer, poses) -> float:
-    renderer.render(poses[0])  # warm-up (GL context, first rays)
-    times = []
-    for T in poses:
-        t = time.perf_counter()
-        renderer.render(T)
-        times.append(time.perf_counter() - t)
-    return 1000 * float(np.median(times))
 
 
 # A stage run by this wrapper reports its own peak memory: VmHWM of /proc/self/status
