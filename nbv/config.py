@@ -258,23 +258,17 @@ class Explore:
 
 
 @dataclass(frozen=True)
-class Params:
-    """The whole ``params.yaml``."""
+class Params(DataParams):
+    """The whole ``params.yaml``: the data stages' sections (``DataParams``) and the
+    learning sections."""
 
-    base: Base
-    rooms: tuple[str, ...]
-    """The rooms the pipeline renders (and later samples); each defined in scenes."""
-    scenes: Scenes
-    render: Render
-    samples: Samples
-    cluster: Cluster
     dataset: Dataset
     train: Train
     evaluate: Evaluate
     explore: Explore
 
     def validate(self, key: str) -> None:
-        DataParams.validate(self, key)  # type: ignore[arg-type]
+        super().validate(key)
         for section, listed in (("dataset.train_rooms", self.dataset.train_rooms),
                                 ("explore.rooms", self.explore.rooms),
                                 ("evaluate.unseen_rooms", self.evaluate.unseen_rooms or ())):
