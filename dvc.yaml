@@ -90,6 +90,7 @@ stages:
         - stages/samples.py
         - nbv/camera.py
         - nbv/config_data.py
+        - nbv/design.py
         - nbv/frames.py
         - nbv/io.py
         - nbv/names.py
@@ -121,6 +122,7 @@ stages:
       - nbv/config.py
       - nbv/config_data.py
       - nbv/dataset.py
+      - nbv/design.py
       - nbv/io.py
       - nbv/names.py
       - nbv/samplefile.py
@@ -131,6 +133,10 @@ stages:
       - base.seed
       - base.depth_max_m
       - dataset
+      - samples.map_fov_deg
+      - samples.map_step_deg
+      - samples.lookahead
+      - samples.input_size
       - explore.rooms
     outs:
       - data/dataset
@@ -151,6 +157,7 @@ stages:
         - nbv/checkpoint.py
         - nbv/config.py
         - nbv/config_data.py
+        - nbv/design.py
         - nbv/inputs.py
         - nbv/io.py
         - nbv/names.py
@@ -175,6 +182,11 @@ stages:
         - train.max_val_samples
         - train.mlp_weights_path
         - train.mlp_input_size
+        - train.partition
+        - samples.map_fov_deg
+        - samples.map_step_deg
+        - samples.lookahead
+        - samples.input_size
       outs:
         - models/${item}
 
@@ -194,6 +206,7 @@ stages:
       - nbv/config.py
       - nbv/config_data.py
       - nbv/dataset.py
+      - nbv/design.py
       - nbv/evaluate.py
       - nbv/inputs.py
       - nbv/io.py
@@ -211,6 +224,11 @@ stages:
       - dataset.cap_per_class
       - train.models
       - train.mlp_weights_path
+      - train.partition
+      - samples.map_fov_deg
+      - samples.map_step_deg
+      - samples.lookahead
+      - samples.input_size
       - explore.rooms
       - evaluate
     outs:
@@ -236,6 +254,7 @@ stages:
       - nbv/checkpoint.py
       - nbv/config.py
       - nbv/config_data.py
+      - nbv/design.py
       - nbv/explore.py
       - nbv/explore_report.py
       - nbv/explore_room.py
@@ -261,7 +280,12 @@ stages:
       - samples.pixel_stride
       - samples.free_margin_m
       - samples.max_grid_voxels
+      - samples.map_fov_deg
+      - samples.map_step_deg
+      - samples.lookahead
+      - samples.input_size
       - train.mlp_weights_path
+      - train.partition
       - explore
     outs:
       - eval/exploration/coverage.csv

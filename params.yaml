@@ -54,6 +54,15 @@ samples:
   max_grid_voxels: 200000000 # memory bound of the dense grid (about 3 bytes a voxel)
   jobs: 1                    # worker processes per room; 1 = in-process
   scheduler: null            # Dask scheduler address (tcp://host:8786); null = local
+  # The method's design choices (README "Ablations"; nbv/design.py). Files record a setting
+  # only where it differs from these values, so at these defaults they are byte for byte
+  # the files of the versions before the settings were parameters.
+  map_fov_deg: [108.0, 99.0] # utility map field of view, horizontal x vertical degrees: the
+                             # two-step neighbourhood (the paper's); [82.8, 72.0] = one step
+  map_step_deg: 0.9          # angle between map rays: 108 x 99 at 0.9 = 110 x 120 rays
+  lookahead: 2               # label K: true depth 1..K moves ahead (1, 2, 3 = OracleDepth,
+                             # OracleDepth2, OracleDepth3)
+  input_size: 64             # side of the networks' inputs (utility map and depth resized)
 
 dataset:                     # balanced, split HDF5 shards (docs/dataset-schema.md)
   train_rooms: [room_000, room_001, room_002]  # never an exploration room
@@ -81,6 +90,8 @@ train:
   max_val_samples: 1500      # seeded random subset of the val split; null = all
   mlp_weights_path: null     # resnet101 ImageNet state dict (.pth) | imagenet (download) | null = skip MLPs
   mlp_input_size: 64         # side each channel is resized to before ResNet-101 (64 = as the paper)
+  partition: triangles       # direction masks of CNN4D/CNN5D/MLP4D/MLP5D inputs and BaseGain:
+                             # triangles (the paper's) | halves (overlapping, as BaseGainRec)
 
 evaluate:
   batch_size: 256

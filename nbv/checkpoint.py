@@ -3,10 +3,14 @@
 Checkpoint (``model.pt``; ``torch.save`` of a dict of plain Python values and tensors,
 read with ``weights_only=True``): ``schema`` (``CHECKPOINT_SCHEMA``), ``model``,
 ``net_config`` (``kind`` "cnn" or "mlp" + the fields of ``nbv.nets.NetConfig`` /
-``MLPConfig``), ``train_config`` (the ``train`` section as used), ``seed``, ``epoch``
-(1-based), ``metrics`` (that epoch's history row), ``n_train``, ``n_val``,
-``code_version`` and ``state_dict`` (CPU tensors; for an MLP model the head's only:
-its frozen ResNet-101 comes from the weights named in ``net_config``).
+``MLPConfig``), ``train_config`` (the ``train`` section as used, but ``partition``),
+``seed``, ``epoch`` (1-based), ``metrics`` (that epoch's history row), ``n_train``,
+``n_val``, ``code_version`` and ``state_dict`` (CPU tensors; for an MLP model the
+head's only: its frozen ResNet-101 comes from the weights named in ``net_config``);
+and ``design`` where it is not empty: the design settings (``nbv.design``) of the
+data the model was trained on, and ``train.partition`` for the models that read the
+partitioned utility channels, each where it differs from its implied value.
+``check_settings`` refuses a model whose settings differ from the parameters.
 
 ``torch.save`` writes a zip archive whose members carry CRC-32 checksums that
 ``torch.load`` does not verify; ``load_checkpoint`` checks every member's CRC first,
@@ -34,10 +38,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from . import __version__
+from . import __version__, design
 from .config import ConfigError, from_dict
 from .config import Train as TrainConfig
-from .inputs import Data, n_channels
+from .inputs import Data, n_channels, uses_partition
 from .io import atomic_path, write_json
 from .names import CNN_MODELS, MODEL_INPUTS
 from .nets import MLPConfig, NetConfig, config_to_dict, model_from_config
@@ -120,14 +124,26 @@ def _plain(obj: Any) -> Any:
     return json.loads(json.dumps(obj))
 
 
+def model_settings(model: str, data_settings: dict, partition: str) -> dict:
+    """The design settings a model depends on: its data's, and ``partition`` when it
+    reads the partitioned utility channels."""
+    return {**data_settings, **({"partition": partition} if uses_partition(model) else {})}
+
+
 def save_checkpoint(path: Path, model_name: str, model: nn.Module, net: nn.Module,
                      cfg: TrainConfig, seed: int, epoch: int, row: dict, n_train: int,
-                     n_val: int) -> None:
+                     n_val: int, data_settings: dict | None = None) -> None:
+    """Write ``model.pt``; ``data_settings``: the design settings of the training data
+    (``nbv.design``; None = the implied ones)."""
+    settings = design.recorded(model_settings(model_name, dict(data_settings or {}),
+                                              cfg.partition))
+    train_config = _plain(cfg)
+    train_config.pop("partition", None)
     ckpt = {
         "schema": CHECKPOINT_SCHEMA,
         "model": model_name,
         "net_config": config_to_dict(model.cfg),
-        "train_config": _plain(cfg),
+        "train_config": train_config,
         "seed": seed,
         "epoch": epoch,
         "metrics": dict(row),
@@ -137,6 +153,8 @@ def save_checkpoint(path: Path, model_name: str, model: nn.Module, net: nn.Modul
         "state_dict": {k: v.detach().to("cpu", copy=True).contiguous()
                        for k, v in net.state_dict().items()},
     }
+    if settings:
+        ckpt["design"] = settings
     with atomic_path(path) as tmp:
         # A file object, not the path: torch.save names the archive's folder after the
         # file it writes, and the temporary file's name is random; from a file object
@@ -167,6 +185,8 @@ class Checkpoint:
     epoch: int
     metrics: dict
     state_dict: dict
+    settings: dict = dataclasses.field(default_factory=lambda: design.of({}, design.IMPLIED))
+    """Its design settings (``nbv.design``): recorded ones, else the implied values."""
 
     @property
     def in_channels(self) -> int:
@@ -221,10 +241,18 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
         raise CheckpointError(f"{path}: net_config ({net_cfg.model}, {net_cfg.in_channels} "
                               f"channels) does not fit model {model} "
                               f"({n_channels(model)} channels)")
+    recorded = raw.get("design", {})
+    if not isinstance(recorded, dict) or set(recorded) - set(design.IMPLIED):
+        raise CheckpointError(f"{path}: 'design' is not a mapping of the settings "
+                              f"{', '.join(design.IMPLIED)}: {recorded!r}")
+    try:
+        settings = design.of(recorded, design.IMPLIED)
+    except (TypeError, ValueError) as exc:
+        raise CheckpointError(f"{path}: unreadable 'design' {recorded!r} ({exc})") from None
     return Checkpoint(path=path, model=model, net_config=net_cfg,
                       train_config=raw["train_config"], seed=int(raw["seed"]),
                       epoch=int(raw["epoch"]), metrics=dict(raw["metrics"]),
-                      state_dict=raw["state_dict"])
+                      state_dict=raw["state_dict"], settings=settings)
 
 
 def load_trained(folder: str | Path, model: str) -> Checkpoint:
@@ -239,6 +267,16 @@ def load_trained(folder: str | Path, model: str) -> Checkpoint:
     if ckpt.model != model:
         raise CheckpointError(f"{ckpt.path}: holds {ckpt.model}, expected {model}")
     return ckpt
+
+
+def check_settings(ckpt: Checkpoint, data_settings: dict, partition: str) -> None:
+    """CheckpointError naming the parameter when the model was trained with design
+    settings (``nbv.design``) other than the parameters' ``data_settings`` and
+    ``partition`` (the latter only for the models that read it)."""
+    diff = design.differences(ckpt.settings, model_settings(ckpt.model, data_settings, partition))
+    if diff:
+        raise CheckpointError(f"{ckpt.path}: {ckpt.model} was trained with other settings: "
+                              f"{diff[0]} (retrain it)")
 
 
 def check_channels(ckpt: Checkpoint, n_channels: int) -> None:

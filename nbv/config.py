@@ -106,6 +106,9 @@ class Train:
     mlp_input_size: int
     """Side each 64 x 64 channel is resized to (bilinear) before ResNet-101: 64 = not
     resized (the paper resizes every input to 64 x 64), 224 = ImageNet's resolution."""
+    partition: Literal["triangles", "halves"]
+    """The four direction masks of the CNN4D/CNN5D (and MLP4D/MLP5D) utility channels and
+    of BaseGain: the triangles cut by the diagonals (the paper's) or overlapping halves."""
 
     def validate(self, key: str) -> None:
         if not self.models:

@@ -186,8 +186,34 @@ class Samples:
     """Worker processes per room (fork); 1 = in-process."""
     scheduler: str | None
     """Dask distributed scheduler address (tcp://host:8786); null = local processes."""
+    map_fov_deg: tuple[float, float]
+    """The utility map's field of view, horizontal and vertical degrees, centred on the
+    optical axis (the authors' two-step neighbourhood: [108, 99]; one step: [82.8, 72])."""
+    map_step_deg: float
+    """Angle between neighbouring map rays; the map is fov / step rays (0.9: 110 x 120)."""
+    lookahead: int
+    """K of the label: the views 1..K moves ahead are integrated (1, 2 or 3:
+    OracleDepth, OracleDepth2, OracleDepth3)."""
+    input_size: int
+    """Side of the networks' square inputs (the utility map and depth resized to it)."""
 
     def validate(self, key: str) -> None:
+        for i, (name, fov) in enumerate(zip(("horizontal", "vertical"), self.map_fov_deg)):
+            if not 0 < fov < 180:
+                raise ConfigError(f"{key}.map_fov_deg[{i}]: the {name} field of view must be "
+                                  f"in (0, 180) degrees, got {fov}")
+            n = fov / self.map_step_deg if self.map_step_deg > 0 else 0.5
+            if abs(n - round(n)) > 1e-6:
+                raise ConfigError(f"{key}.map_fov_deg[{i}]: {fov} is not a whole number of "
+                                  f"map_step_deg ({self.map_step_deg})")
+        if not self.map_step_deg > 0:
+            raise ConfigError(f"{key}.map_step_deg: must be > 0, got {self.map_step_deg}")
+        if self.lookahead not in (1, 2, 3):
+            raise ConfigError(f"{key}.lookahead: must be 1, 2 or 3 (OracleDepth, OracleDepth2, "
+                              f"OracleDepth3), got {self.lookahead}")
+        if self.input_size < 8:
+            raise ConfigError(f"{key}.input_size: must be >= 8 (the networks halve it three "
+                              f"times), got {self.input_size}")
         if not self.levels:
             raise ConfigError(f"{key}.levels: list at least one level")
         for i, level in enumerate(self.levels):
@@ -340,7 +366,19 @@ def _positive(obj: Any, key: str, *names: str) -> None:
             raise ConfigError(f"{key}.{name}: must be > 0, got {value}")
 
 
-def section_hash(section: Any) -> str:
-    """Stable short hash of a config section (written into outputs' metadata)."""
-    blob = json.dumps(dataclasses.asdict(section), sort_keys=True, default=str)
+def section_hash(section: Any, implied: dict | None = None) -> str:
+    """Stable short hash of a config section (written into outputs' metadata). Keys
+    whose value equals their value in ``implied`` are left out (``nbv.design``: the
+    settings at their implied values hash as before they were parameters)."""
+    data = dataclasses.asdict(section)
+    for name, value in (implied or {}).items():
+        if name in data and _same(data[name], value):
+            del data[name]
+    blob = json.dumps(data, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    return a == b

@@ -36,7 +36,7 @@ from typing import Sequence
 import h5py
 import numpy as np
 
-from . import __version__
+from . import __version__, design
 from .config import ConfigError
 from .config import Dataset as DatasetConfig
 from .io import write_json
@@ -84,6 +84,8 @@ class Pool:
     samples_hash: dict[str, str]
     """Each room's samples ``params_hash`` (provenance of the dataset's hash)."""
     all_zero_dropped: dict[str, int] = field(default_factory=dict)
+    settings: dict = field(default_factory=lambda: dict(design.of({})))
+    """The rooms' design settings (``nbv.design``): the same in every room."""
 
     @property
     def label(self) -> np.ndarray:
@@ -94,12 +96,14 @@ class Pool:
 
 
 def gather(samples_dir: str | Path, rooms: Sequence[str],
-           exclude_rooms: Sequence[str] = ()) -> Pool:
+           exclude_rooms: Sequence[str] = (), expect: dict | None = None) -> Pool:
     """Read the training rooms' samples (light keys), dropping ``all_zero`` samples.
 
     Raises ConfigError if a room is also in ``exclude_rooms`` (the exploration
-    rooms), SamplesError naming the file for a missing or unreadable samples file,
-    DatasetError if the rooms disagree on the number of views or on the levels.
+    rooms), SamplesError naming the file for a missing or unreadable samples file or
+    one made with design settings other than ``expect`` (``nbv.design``; None: the
+    first room's), DatasetError if the rooms disagree on the number of views or on
+    the levels.
     """
     held_out = sorted(set(rooms) & set(exclude_rooms))
     if held_out:
@@ -109,7 +113,9 @@ def gather(samples_dir: str | Path, rooms: Sequence[str],
     n_views, levels = None, {}
     for r, name in enumerate(rooms):
         path = Path(samples_dir) / name / SAMPLES_FILE
-        arrays, attrs = read_samples(path, LIGHT_KEYS)
+        arrays, attrs = read_samples(path, LIGHT_KEYS, expect)
+        if expect is None:
+            expect = design.of(attrs)
         if str(attrs.get("room", name)) != name:
             raise DatasetError(f"{path}: holds room {attrs.get('room')!r}, expected {name!r}")
         nv = int(attrs["n_views"])
@@ -135,7 +141,7 @@ def gather(samples_dir: str | Path, rooms: Sequence[str],
                 room=np.concatenate([np.full(len(p[1]), p[2], np.int16) for p in parts]),
                 row=np.concatenate([p[1] for p in parts]).astype(np.int64), arrays=cat,
                 n_views=int(n_views), levels=tuple(levels[i] for i in range(len(levels))),
-                samples_hash=hashes, all_zero_dropped=dropped)
+                samples_hash=hashes, all_zero_dropped=dropped, settings=dict(expect))
 
 
 # --------------------------------------------------------------------------- #
@@ -315,10 +321,12 @@ def make_splits(pool: Pool, cfg: DatasetConfig, seed: int) -> tuple[dict[str, np
 
 
 def held_out_pool(samples_dir: str | Path, rooms: Sequence[str], dataset_rooms: Sequence[str],
-                  seed: int, cap_per_class: int | None = None) -> tuple[Pool, np.ndarray]:
+                  seed: int, cap_per_class: int | None = None,
+                  expect: dict | None = None) -> tuple[Pool, np.ndarray]:
     """The samples of rooms that never entered the dataset, balanced like a split.
 
-    ``gather`` of ``rooms`` (all-zero samples dropped) refusing any room of
+    ``gather`` of ``rooms`` (all-zero samples dropped; design settings ``expect``)
+    refusing any room of
     ``dataset_rooms``, then every class down-sampled to the rarest over all of them
     (capped at ``cap_per_class``) with ``balance`` on its own stream
     (``dataset/held_out``). Returns (pool, sorted balanced pool indices).
@@ -327,7 +335,7 @@ def held_out_pool(samples_dir: str | Path, rooms: Sequence[str], dataset_rooms: 
     if both:
         raise ConfigError(f"evaluate.unseen_rooms: {both[0]!r} is a training room "
                           "(dataset.train_rooms); unseen rooms never enter the dataset")
-    pool = gather(samples_dir, rooms)
+    pool = gather(samples_dir, rooms, expect=expect)
     try:
         idx = balance(pool.label, seed, cap_per_class, stream=(_stream("dataset/held_out"),))
     except DatasetError as exc:
@@ -406,7 +414,7 @@ def write_dataset(pool: Pool, splits: dict[str, np.ndarray],
     phash = params_hash(cfg, seed, depth_max_m, pool.samples_hash)
     attrs = {"rooms": list(pool.rooms), "levels": list(pool.levels), "n_views": pool.n_views,
              "depth_max_m": float(depth_max_m), "seed": int(seed), "params_hash": phash,
-             "split_by": cfg.split_by}
+             "split_by": cfg.split_by, **design.recorded(pool.settings)}
     writers = {s: _SplitWriter(out_dir, s, len(splits[s]), cfg, attrs) for s in SPLITS}
     # Pool index of each selected sample -> its split, room by room.
     which = np.full(len(pool), -1, np.int8)
@@ -486,8 +494,8 @@ def make_manifest(pool: Pool, splits: dict[str, np.ndarray],
 
 def build_dataset(samples_dir: str | Path, out_dir: str | Path, cfg: DatasetConfig, seed: int,
                   depth_max_m: float, exclude_rooms: Sequence[str] = (),
-                  progress: bool = False) -> dict:
-    """gather -> balance/split -> write; returns the manifest."""
-    pool = gather(samples_dir, cfg.train_rooms, exclude_rooms)
+                  progress: bool = False, expect: dict | None = None) -> dict:
+    """gather (design settings ``expect``) -> balance/split -> write; returns the manifest."""
+    pool = gather(samples_dir, cfg.train_rooms, exclude_rooms, expect)
     splits, rooms = make_splits(pool, cfg, seed)
     return write_dataset(pool, splits, rooms, out_dir, cfg, seed, depth_max_m, progress)

@@ -133,16 +133,19 @@ class UnseenSamples:
     """
 
     def __init__(self, samples_dir: str | Path, rooms, dataset_rooms, seed: int,
-                 cap_per_class: int | None = None):
+                 cap_per_class: int | None = None, expect: dict | None = None,
+                 partition: str = "triangles"):
         from .dataset import held_out_pool
         from .samplefile import read_samples
 
-        pool, idx = held_out_pool(samples_dir, rooms, dataset_rooms, seed, cap_per_class)
+        pool, idx = held_out_pool(samples_dir, rooms, dataset_rooms, seed, cap_per_class, expect)
+        self.partition = partition
         self.rooms = pool.rooms
         self.labels = pool.label[idx].astype(np.int64)
         self.room = pool.room[idx].astype(np.int64)
         self.view = pool.arrays["view"][idx].astype(np.int64)
-        self.utility = np.empty((len(idx), 64, 64), np.float32)
+        size = int(pool.settings["input_size"])
+        self.utility = np.empty((len(idx), size, size), np.float32)
         self.depth, self.scaled_depth, offset = [], [], 0
         for r, path in enumerate(pool.paths):
             mine = np.flatnonzero(self.room == r)
@@ -162,14 +165,15 @@ class UnseenSamples:
         return np.bincount(self.labels, minlength=4)
 
     def inputs(self, model: str, indices, depth_max_m: float) -> np.ndarray:
-        """(B, C, 64, 64) float32 inputs of ``model`` (``nbv.inputs.build_inputs``)."""
+        """(B, C, S, S) float32 inputs of ``model`` (``nbv.inputs.build_inputs``)."""
         from .inputs import build_inputs, sources
 
         idx = np.asarray(indices, np.int64)
         v = self.view[idx]
         get = {"depth": lambda: self.depth[v], "scaled_depth": lambda: self.scaled_depth[v],
                "utility": lambda: self.utility[idx]}
-        return build_inputs(model, {k: get[k]() for k in sources(model)}, depth_max_m)
+        return build_inputs(model, {k: get[k]() for k in sources(model)}, depth_max_m,
+                            self.partition)
 
     def for_model(self, model: str, depth_max_m: float) -> "_ModelView":
         return _ModelView(self, model, float(depth_max_m))

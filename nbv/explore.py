@@ -115,8 +115,9 @@ def check_utility_map(room: ExploreRoom, view: int, state: np.ndarray) -> None:
     from .utility import utility_map, utility_map_reference
 
     T = room.graph.T_world_cam[view]
-    if not np.array_equal(utility_map(state, room.grid, T, room.depth_max_m),
-                          utility_map_reference(state, room.grid, T, room.depth_max_m)):
+    if not np.array_equal(utility_map(state, room.grid, T, room.depth_max_m, room.geometry),
+                          utility_map_reference(state, room.grid, T, room.depth_max_m,
+                                                room.geometry)):
         raise ExploreError(f"{room.name}, view {view}: the fast utility map differs from "
                            "nbv.utility.utility_map_reference")
 

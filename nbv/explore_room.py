@@ -12,9 +12,12 @@ import numpy as np
 
 from .camera import Camera
 from .frames import FRAMES_FILE, read_frames
+from . import design
 from .room_volume import DOME_FILE, read_dome, room_volume
+from .samplefile import SAMPLES_FILE, SamplesError, read_samples
 from .samples import view_inputs
 from .scenefile import read_scene
+from .utility import DEFAULT_MAP, INPUT_SIZE, MapGeometry
 from .views import ViewGraph
 from .volume import FrameObservations, Grid, dome_surface
 
@@ -36,10 +39,13 @@ class ExploreRoom:
         camera: ``nbv.camera.Camera`` of the depth frames.
         obs: per-frame observations (free / occupied voxel lists) on the room's grid.
         dome: sorted int64 flat indices of the dome surface (100% coverage).
-        depth_input, scaled_depth_input: (V, 64, 64) float32 metres, each view's network
+        depth_input, scaled_depth_input: (V, S, S) float32 metres, each view's network
             depth inputs (``nbv.samples.view_inputs``, what samples.h5 stores).
         depth_max_m: sensor range (utility and Count rays walk it).
         centre_m: (3,) capture centre, world metres.
+        geometry: the utility map's angular grid (``samples.map_fov_deg``,
+            ``samples.map_step_deg``).
+        input_size: S, the side of the network inputs (``samples.input_size``).
     """
 
     name: str
@@ -51,6 +57,8 @@ class ExploreRoom:
     scaled_depth_input: np.ndarray
     depth_max_m: float
     centre_m: np.ndarray
+    geometry: MapGeometry = DEFAULT_MAP
+    input_size: int = INPUT_SIZE
     in_dome: np.ndarray = field(repr=False, default=None)
 
     def __post_init__(self):
@@ -70,21 +78,29 @@ class ExploreRoom:
 
 def make_room(name: str, depth_m: np.ndarray, graph: ViewGraph, camera: Camera,
               obs: FrameObservations, depth_max_m: float, centre_m,
-              dome: np.ndarray | None = None) -> ExploreRoom:
-    """An ``ExploreRoom`` from full-resolution depth (only its 64 x 64 inputs are kept).
-    ``dome`` defaults to the surface of all frames (``nbv.volume.dome_surface``)."""
+              dome: np.ndarray | None = None, geometry: MapGeometry = DEFAULT_MAP,
+              input_size: int = INPUT_SIZE) -> ExploreRoom:
+    """An ``ExploreRoom`` from full-resolution depth (only its input_size x input_size
+    inputs are kept). ``dome`` defaults to the surface of all frames
+    (``nbv.volume.dome_surface``)."""
     assert depth_m.shape == (graph.n_views, camera.height, camera.width), depth_m.shape
-    inputs = view_inputs(depth_m, camera)
+    inputs = view_inputs(depth_m, camera, input_size, geometry)
     return ExploreRoom(name=name, graph=graph, camera=camera, obs=obs,
                        dome=dome_surface(obs) if dome is None else np.asarray(dome, np.int64),
                        depth_input=inputs["depth"], scaled_depth_input=inputs["scaled_depth"],
-                       depth_max_m=float(depth_max_m), centre_m=np.asarray(centre_m, np.float64))
+                       depth_max_m=float(depth_max_m), centre_m=np.asarray(centre_m, np.float64),
+                       geometry=geometry, input_size=int(input_size))
 
 
 def load_room(name: str, scene_dir, render_dir, samples_dir, base, samples_cfg, jobs: int = 1,
               progress: bool = False) -> ExploreRoom:
     """Read a room's render and dome, observe every frame once (as the samples stage
-    does, ``samples`` parameters) and check that the observations give the stored dome."""
+    does, ``samples`` parameters) and check that the observations give the stored dome
+    and that the room's samples file has the design settings of ``samples_cfg``."""
+    try:
+        read_samples(Path(samples_dir) / SAMPLES_FILE, [], design.data_settings(samples_cfg))
+    except SamplesError as exc:
+        raise ExploreError(str(exc)) from None
     scene = read_scene(scene_dir)
     frames = read_frames(Path(render_dir) / FRAMES_FILE)
     dome_path = Path(samples_dir) / DOME_FILE
@@ -101,6 +117,8 @@ def load_room(name: str, scene_dir, render_dir, samples_dir, base, samples_cfg, 
                            f"{render_dir} with the current samples parameters; rerun the "
                            "samples stage")
     room = make_room(name, frames.depth_m, frames.graph, frames.camera, vol.obs,
-                     base.depth_max_m, frames.attrs["centre_m"], dome)
+                     base.depth_max_m, frames.attrs["centre_m"], dome,
+                     MapGeometry.of(samples_cfg.map_fov_deg, samples_cfg.map_step_deg),
+                     samples_cfg.input_size)
     del frames
     return room

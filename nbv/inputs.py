@@ -1,6 +1,7 @@
 """The models' inputs (docs/method.md section 9): recipes, and the reader of the dataset.
 
-Input channels (each 64 x 64 float32) per model; depth enters as metres / depth_max_m:
+Input channels (each S x S float32, S = ``samples.input_size``, 64 by default) per
+model; depth enters as metres / depth_max_m:
 
 ===============  ==========================================================
 model            channels
@@ -9,8 +10,9 @@ CNNDepth         depth
 CNNUtility       utility
 CNN2D            depth, utility
 CNN2DScaled      scaled depth, utility
-CNN4D            utility in the up, down, left, right triangles
-CNN5D            depth, utility in the four triangles
+CNN4D            utility in the up, down, left, right triangles (or halves:
+                 ``train.partition``)
+CNN5D            depth, utility in the four triangles (or halves)
 MLP2D, MLP4D,    as CNN2D, CNN4D, CNN5D, CNN2DScaled, through per-channel
 MLP5D,           ResNet101 features and a 4-layer MLP
 MLP2DScaled
@@ -30,9 +32,10 @@ from typing import Mapping, Protocol
 
 import numpy as np
 
+from . import design
 from .names import MODEL_INPUTS
 from .shards import ShardError, load_shards, shard_paths
-from .utility import INPUT_SIZE, triangle_masks
+from .utility import partition_masks
 
 # The per-sample array each channel of a recipe reads.
 _CHANNEL_SOURCE = {"depth": "depth", "scaled_depth": "scaled_depth", "utility": "utility",
@@ -59,23 +62,31 @@ def sources(model: str) -> tuple[str, ...]:
     return tuple(dict.fromkeys(_CHANNEL_SOURCE[c] for c in recipe(model)))
 
 
-def build_inputs(model: str, arrays: Mapping[str, np.ndarray], depth_max_m: float) -> np.ndarray:
+def uses_partition(model: str) -> bool:
+    """Whether ``model`` reads the partitioned utility channels (``train.partition``)."""
+    return "utility4" in recipe(model)
+
+
+def build_inputs(model: str, arrays: Mapping[str, np.ndarray], depth_max_m: float,
+                 partition: str = "triangles") -> np.ndarray:
     """Stack the input channels of ``model``.
 
     Args:
-        arrays: exactly the arrays ``sources(model)`` names, each (N, 64, 64) float32:
+        arrays: exactly the arrays ``sources(model)`` names, each (N, S, S) float32:
             ``depth`` and ``scaled_depth`` in metres (0 = no return), ``utility`` the
             resized utility map in [0, 1].
         depth_max_m: the sensor range; depth channels are divided by it.
+        partition: ``train.partition``, the masks of the four utility channels of
+            CNN4D/CNN5D/MLP4D/MLP5D: ``triangles`` or ``halves`` (``nbv.utility``).
     Returns:
-        (N, C, 64, 64) float32.
+        (N, C, S, S) float32.
     """
     want = sources(model)
     if set(arrays) != set(want):
         raise ValueError(f"{model} reads {list(want)}; got arrays {sorted(arrays)}")
-    shape = (INPUT_SIZE, INPUT_SIZE)
+    shape = next(iter(arrays.values())).shape[1:]
     for name, a in arrays.items():
-        assert a.ndim == 3 and a.shape[1:] == shape, (name, a.shape)
+        assert a.ndim == 3 and a.shape[1:] == shape and shape[0] == shape[1], (name, a.shape)
     parts = []
     for c in recipe(model):
         a = arrays[_CHANNEL_SOURCE[c]][:, None]
@@ -84,7 +95,7 @@ def build_inputs(model: str, arrays: Mapping[str, np.ndarray], depth_max_m: floa
         elif c == "utility":
             parts.append(a)
         else:  # utility4
-            parts.append(np.where(triangle_masks(*shape)[None], a, 0))
+            parts.append(np.where(partition_masks(partition, *shape)[None], a, 0))
     return np.concatenate(parts, axis=1).astype(np.float32, copy=False)
 
 
@@ -96,7 +107,7 @@ class Data(Protocol):
 
     ``batch(indices)`` takes a 1-D int64 array of sample indices (any order, no
     repeats) and returns ``(inputs, labels)``, numpy arrays or CPU tensors:
-    (len, C, 64, 64) float32 and (len,) integer labels 0..3 (up, down, left, right).
+    (len, C, S, S) float32 and (len,) integer labels 0..3 (up, down, left, right).
     ``ShardDataset`` is one.
     """
 
@@ -134,9 +145,10 @@ def find_shards(dataset_dir: str | Path, split: str) -> list[Path]:
     return paths
 
 
-def open_split(dataset_dir: str | Path, split: str, model: str, depth_max_m: float) -> Data:
+def open_split(dataset_dir: str | Path, split: str, model: str, depth_max_m: float,
+               expect: dict | None = None, partition: str = "triangles") -> Data:
     """The ``split`` shards of the dataset as ``model``'s inputs (``ShardDataset``)."""
-    return ShardDataset(find_shards(dataset_dir, split), model, depth_max_m)
+    return ShardDataset(find_shards(dataset_dir, split), model, depth_max_m, expect, partition)
 
 
 def subset(n: int, cap: int | None, rng: np.random.Generator) -> np.ndarray:
@@ -155,10 +167,10 @@ class ShardDataset:
     ``torch.utils.data.Dataset``, so that this module does not import torch; the
     methods that return tensors import it.
 
-    ``ds[i]`` is ``(inputs, label)``: a (C, 64, 64) float32 tensor built by
+    ``ds[i]`` is ``(inputs, label)``: a (C, S, S) float32 tensor built by
     ``build_inputs`` (depth channels in metres / ``depth_max_m``) and an
     int64 scalar tensor. ``ds.batch(indices)`` builds a whole batch vectorised:
-    ((B, C, 64, 64), (B,)). ``__getitems__`` uses the same path, so a
+    ((B, C, S, S), (B,)). ``__getitems__`` uses the same path, so a
     ``torch.utils.data.DataLoader`` with automatic batching builds each batch in a
     few vectorised operations; ``iter_batches`` skips the DataLoader altogether.
 
@@ -168,20 +180,29 @@ class ShardDataset:
         paths: shard files and/or folders of shards.
         model: a name of ``nbv.names.MODEL_INPUTS``.
         depth_max_m: the sensor range the depth channels are divided by.
+        expect: the design settings the shards must have been made with
+            (``nbv.design.data_settings`` of the parameters; a ShardError naming the
+            parameter otherwise); None: whatever the first shard has.
+        partition: ``train.partition`` (the CNN4D/CNN5D channels' masks).
     """
 
     PROVENANCE = ("room", "view", "level", "combination", "gains", "n_tied")
 
-    def __init__(self, paths, model: str, depth_max_m: float):
+    def __init__(self, paths, model: str, depth_max_m: float, expect: dict | None = None,
+                 partition: str = "triangles"):
         if model not in MODEL_INPUTS:
             raise ShardError(paths, f"unknown model {model!r}; known: "
                                     f"{', '.join(MODEL_INPUTS)}")
         self.paths = shard_paths(paths)
         self.model, self.depth_max_m = model, float(depth_max_m)
+        self.partition = partition
         self.n_channels = n_channels(model)
         self.sources = sources(model)
-        arrays, metas = load_shards(self.paths, [*self.sources, "label", *self.PROVENANCE])
+        arrays, metas = load_shards(self.paths, [*self.sources, "label", *self.PROVENANCE],
+                                    expect)
         self.attrs = metas
+        self.settings = design.of(metas[0] if metas else {})
+        """The shards' data settings (``nbv.design``)."""
         self._images = {k: arrays.pop(k) for k in self.sources}
         label = arrays.pop("label")
         if len(label) and (label.min() < 0 or label.max() > 3):
@@ -220,13 +241,13 @@ class ShardDataset:
         return np.bincount(self.labels, minlength=4)
 
     def inputs(self, indices) -> np.ndarray:
-        """(B, C, 64, 64) float32 numpy inputs of the samples ``indices``."""
+        """(B, C, S, S) float32 numpy inputs of the samples ``indices``."""
         idx = np.asarray(indices, dtype=np.int64)
         return build_inputs(self.model, {k: a[idx] for k, a in self._images.items()},
-                            self.depth_max_m)
+                            self.depth_max_m, self.partition)
 
     def batch(self, indices):
-        """((B, C, 64, 64) float32, (B,) int64) tensors, built vectorised."""
+        """((B, C, S, S) float32, (B,) int64) tensors, built vectorised."""
         import torch
 
         idx = np.asarray(indices, dtype=np.int64)

@@ -136,12 +136,13 @@ class ExHistMLP(nn.Module):
         return self.head(f)              # (B, 4) logits
 
 
-def net_config(model: str) -> NetConfig:
-    """The paper's architecture for CNN ``model``."""
+def net_config(model: str, input_size: int = INPUT_SIZE) -> NetConfig:
+    """The paper's architecture for CNN ``model`` on input_size x input_size inputs
+    (``samples.input_size``)."""
     if model not in CNN_MODELS:
         recipe(model)  # unknown name: ValueError listing the known ones
         raise ValueError(f"{model!r} is an MLP model; use mlp_config / make_model with weights")
-    return NetConfig(model=model, in_channels=n_channels(model))
+    return NetConfig(model=model, in_channels=n_channels(model), input_size=int(input_size))
 
 
 def mlp_config(model: str, weights_sha256: str, feature_input_size: int = INPUT_SIZE) -> MLPConfig:
@@ -153,16 +154,18 @@ def mlp_config(model: str, weights_sha256: str, feature_input_size: int = INPUT_
                      feature_input_size=feature_input_size)
 
 
-def make_model(model: str, weights_path=None, feature_input_size: int = INPUT_SIZE) -> nn.Module:
+def make_model(model: str, weights_path=None, feature_input_size: int = INPUT_SIZE,
+               input_size: int = INPUT_SIZE) -> nn.Module:
     """A freshly initialised network for ``model`` (any name in MODEL_INPUTS).
 
-    CNN models need nothing else. MLP models need the ImageNet ResNet-101 weights file
+    CNN models need nothing else (``input_size``: the side of their inputs; the MLP
+    models resize any input to ``feature_input_size``). MLP models need the ImageNet ResNet-101 weights file
     ``weights_path``: None raises ``nbv.resnet.MissingWeights`` (the model is skipped),
     a missing or bad file ``nbv.resnet.WeightsError``. Initialisation draws from torch's
     default generator: seed it (scoped, ``torch.random.fork_rng``) for reproducibility.
     """
     if model in CNN_MODELS:
-        return ExHistCNN(net_config(model))
+        return ExHistCNN(net_config(model, input_size))
     recipe(model)
     from .io import sha256_file
     from .resnet import ResNetFeatures, load_resnet101, require_weights

@@ -1,11 +1,13 @@
-"""OracleDepth2 look-ahead gains and labels (docs/method.md section 7).
+"""OracleDepthK look-ahead gains and labels (docs/method.md section 7).
 
 For each direction m of a sample (view v, history H): integrate the true depth of
-the views one and two moves away in direction m into a copy of the history;
-gain_m = |occupied(H + j1 + j2)| - |occupied(H)|, the voxels that become occupied.
-With the union rule of ``nbv.volume`` that is |occ(j1) ∪ occ(j2) minus occ(H)|, which
-the fast path counts from per-frame observations. A direction exists when its
-one-step move exists (-1 gain otherwise); a missing second step integrates j1 only.
+the views 1..K moves away in direction m (each move repeated from the view reached,
+in its own frame; K = ``samples.lookahead``, 2 by default: OracleDepth2) into a copy
+of the history; gain_m = |occupied(H + j1 + .. + jK)| - |occupied(H)|, the voxels that
+become occupied. With the union rule of ``nbv.volume`` that is |occ(j1) ∪ .. ∪ occ(jK)
+minus occ(H)|, which the fast path counts from per-frame observations. A direction
+exists when its one-step move exists (-1 gain otherwise); the frames stop at the
+first move that does not exist.
 
 Label = argmax over existing directions. Ties: ``tie_break = "first"`` takes the
 first of up, down, left, right (default), ``"random"`` draws among the tied with the
@@ -42,13 +44,21 @@ def label_from_gains(gains: np.ndarray, tie_break: str = "first",
     return label, int(len(tied)), bool(best == 0)
 
 
-def lookahead_frames(move: np.ndarray, move2: np.ndarray, v: int, m: int) -> list[int]:
-    """The frames integrated for direction m from view v: [j1, j2] (j2 if it exists)."""
-    j1 = int(move[v, m])
-    if j1 == NO_MOVE:
-        return []
-    j2 = int(move2[v, m])
-    return [j1] if j2 == NO_MOVE else [j1, j2]
+LOOKAHEADS = (1, 2, 3)
+"""The look-ahead depths ``samples.lookahead`` takes (OracleDepth, OracleDepth2, OracleDepth3)."""
+
+
+def lookahead_frames(move: np.ndarray, v: int, m: int, k: int = 2) -> list[int]:
+    """The frames integrated for direction m from view v: the views 1..k moves ahead,
+    [j1, .., jk], each move taken from the view reached (``move``; for k = 2 the second
+    is ``ViewGraph.move2``), stopping at the first move that does not exist."""
+    out, cur = [], int(v)
+    for _ in range(k):
+        cur = int(move[cur, m])
+        if cur == NO_MOVE:
+            break
+        out.append(cur)
+    return out
 
 
 def gains_from_bits(candidate_bits: list[np.ndarray | None], masks: np.ndarray) -> np.ndarray:

@@ -11,9 +11,9 @@ key               shape            dtype    meaning
 ``level_index``   (N,)             int8     index of the level in ``samples.levels``
 ``combination``   (N,)             int16    index of the neighbour combination at this level
 ``history``       (N, 10)          int16    neighbour ids integrated with the view, -1 padded
-``gains``         (N, 4)           int32    OracleDepth2 gains up/down/left/right (voxels that
+``gains``         (N, 4)           int32    OracleDepthK gains up/down/left/right (voxels that
                                             become occupied); -1 = no move that way
-``label``         (N,)             int8     OracleDepth2 label 0..3 (up, down, left, right)
+``label``         (N,)             int8     OracleDepthK label 0..3 (up, down, left, right)
 ``n_tied``        (N,)             int8     number of directions sharing the best gain
 ``all_zero``      (N,)             bool     every existing direction has gain 0
 ``utility_map``   (N, 110, 120)    uint8    binary utility map, 1 = unexplored, row 0 = top
@@ -22,8 +22,16 @@ key               shape            dtype    meaning
 ``scaled_depth``  (V, 64, 64)      float32  each view's depth in its frustum box, metres
 ================  ===============  =======  ===================================================
 
+The shapes are those of the default settings: the utility map is (H, W) of the map
+geometry (``samples.map_fov_deg`` / ``samples.map_step_deg``), the inputs are S x S
+(``samples.input_size``); K is ``samples.lookahead`` (OracleDepth2 by default).
+
 Attributes: ``schema``, ``room``, ``n_views``, ``seed``, ``params_hash``,
-``code_version``, ``depth_max_m``.
+``code_version``, ``depth_max_m``, and each design setting of ``nbv.design``
+(``map_fov_deg``, ``map_step_deg``, ``lookahead``, ``input_size``) whose value differs
+from its implied one (so files at the defaults are those of earlier versions).
+``read_samples(path, expect=...)`` refuses a file whose settings differ from
+``expect`` (SamplesError naming the parameter).
 
 Every dataset is Fletcher-32 checksummed and the file uses the HDF5 1.10 format
 (checksummed metadata), so a flipped byte or a truncated file is a SamplesError
@@ -37,9 +45,9 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from . import __version__
+from . import __version__, design
 from .io import H5_LIBVER, atomic_path
-from .utility import INPUT_SIZE, MAP_H, MAP_W
+from .utility import INPUT_SIZE, MAP_H, MAP_W, MapGeometry
 
 SAMPLES_SCHEMA = "nbv-samples/1"
 SAMPLES_FILE = "samples.h5"
@@ -60,6 +68,19 @@ SAMPLE_KEYS = {  # key: (dtype, per-sample shape or None for per-view arrays)
 }
 VIEW_KEYS = {"depth": (np.float32, (INPUT_SIZE, INPUT_SIZE)),
              "scaled_depth": (np.float32, (INPUT_SIZE, INPUT_SIZE))}
+INPUT_KEYS = ("utility", "depth", "scaled_depth")
+"""The S x S arrays (``samples.input_size``); ``utility_map`` follows the map geometry."""
+
+
+def schema(settings) -> dict[str, tuple[type, tuple[int, ...]]]:
+    """Every key of the schema (``SAMPLE_KEYS`` then ``VIEW_KEYS``): (dtype, per-row
+    shape) for the data settings ``settings`` (``nbv.design``)."""
+    size = int(settings["input_size"])
+    shape = MapGeometry.of(settings["map_fov_deg"], settings["map_step_deg"]).shape
+    out = {**SAMPLE_KEYS, **VIEW_KEYS}
+    out.update({k: (out[k][0], (size, size)) for k in INPUT_KEYS})
+    out["utility_map"] = (out["utility_map"][0], shape)
+    return out
 
 
 class SamplesError(ValueError):
@@ -67,11 +88,12 @@ class SamplesError(ValueError):
 
 
 def write_samples(path: str | Path, arrays: dict[str, np.ndarray], attrs: dict) -> None:
-    """Write a samples file atomically; ``arrays`` holds every key of the schema."""
+    """Write a samples file atomically; ``arrays`` holds every key of the schema, of
+    the shapes of the design settings ``attrs`` records (``nbv.design.recorded``)."""
     n = len(arrays["view"])
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w", libver=H5_LIBVER) as f:
-            for key, (dtype, shape) in {**SAMPLE_KEYS, **VIEW_KEYS}.items():
+            for key, (dtype, shape) in schema(design.of(attrs)).items():
                 a = np.asarray(arrays[key])
                 assert a.dtype == dtype and a.shape[1:] == shape, (key, a.dtype, a.shape)
                 if key in SAMPLE_KEYS:
@@ -84,8 +106,10 @@ def write_samples(path: str | Path, arrays: dict[str, np.ndarray], attrs: dict) 
             f.attrs.update({"schema": SAMPLES_SCHEMA, "code_version": __version__, **attrs})
 
 
-def read_samples(path: str | Path, keys=None) -> tuple[dict[str, np.ndarray], dict]:
-    """Read (a subset of) a samples file into memory: (arrays, attrs)."""
+def read_samples(path: str | Path, keys=None, expect=None) -> tuple[dict[str, np.ndarray], dict]:
+    """Read (a subset of; ``keys=[]``: none of) a samples file into memory: (arrays,
+    attrs). ``expect``: data settings (``nbv.design.data_settings``) the file must have
+    been made with, else SamplesError naming the first parameter that differs."""
     path = Path(path)
     if not path.is_file():
         raise SamplesError(f"{path}: samples file not found (run the samples stage)")
@@ -94,9 +118,14 @@ def read_samples(path: str | Path, keys=None) -> tuple[dict[str, np.ndarray], di
             if f.attrs.get("schema") != SAMPLES_SCHEMA:
                 raise SamplesError(f"{path}: schema {f.attrs.get('schema')!r}, "
                                    f"expected {SAMPLES_SCHEMA!r}")
-            keys = list(keys or [*SAMPLE_KEYS, *VIEW_KEYS])
-            arrays = {k: f[k][()] for k in keys}
             attrs = dict(f.attrs)
+            if expect is not None:
+                diff = design.differences(design.of(attrs, expect), expect)
+                if diff:
+                    raise SamplesError(f"{path}: made with other settings: {diff[0]} (rerun the "
+                                       "samples stage)")
+            keys = [*SAMPLE_KEYS, *VIEW_KEYS] if keys is None else list(keys)
+            arrays = {k: f[k][()] for k in keys}
     except SamplesError:
         raise
     except (OSError, KeyError, ValueError, RuntimeError, TypeError) as exc:

@@ -1,4 +1,4 @@
-"""Samples of one room: histories, utility maps, OracleDepth2 labels (docs/method.md section 7).
+"""Samples of one room: histories, utility maps, OracleDepthK labels (docs/method.md section 7).
 
 For each view v and reconstruction level l: k = round(l * |N(v)|) neighbours (half
 up). If C(|N(v)|, k) <= ``max_combinations`` every combination is taken (in
@@ -6,6 +6,12 @@ up). If C(|N(v)|, k) <= ``max_combinations`` every combination is taken (in
 with ``np.random.default_rng([seed, crc32(room), v, level_index])`` (each draw:
 ``rng.choice(n, k, replace=False)`` sorted; repeats are skipped), so adding a room
 changes no other room's samples. The history = v plus the chosen neighbours.
+
+The design settings (``nbv.design``): the utility map's geometry
+(``samples.map_fov_deg``, ``samples.map_step_deg``), the label's look-ahead K
+(``samples.lookahead``: the views 1..K moves ahead, ``nbv.oracle.lookahead_frames``)
+and the inputs' side (``samples.input_size``) come in through ``RoomContext`` and
+``view_inputs``.
 
 Speed by design: every frame's observation (the voxels it sees free and occupied)
 is computed once per room (``nbv.volume.observe_frames``). Per view, the observations
@@ -33,8 +39,15 @@ from .camera import Camera
 from .oracle import gains_from_bits, label_from_gains, lookahead_frames
 from .room_volume import RoomVolume
 from .runner import map_chunks
-from .samplefile import MAX_HISTORY, SAMPLE_KEYS
-from .utility import ViewRays, resize_input, scaled_depth_input, utility_input, utility_map_reference
+from .samplefile import MAX_HISTORY, schema
+from .utility import (
+    MapGeometry,
+    ViewRays,
+    resize_input,
+    scaled_depth_input,
+    utility_input,
+    utility_map_reference,
+)
 from .volume import OCCUPIED, FrameObservations, Grid, empty_state, integrate
 
 
@@ -77,12 +90,17 @@ class RoomContext:
     T_world_cam: np.ndarray
     neighbours: np.ndarray
     move: np.ndarray
-    move2: np.ndarray
     levels: tuple[float, ...]
     max_combinations: int
     seed: int
     depth_max_m: float
     tie_break: str
+    geometry: MapGeometry
+    """The utility map's angular grid (``samples.map_fov_deg``, ``samples.map_step_deg``)."""
+    lookahead: int
+    """K of the OracleDepthK label (``samples.lookahead``)."""
+    input_size: int
+    """Side of the network inputs (``samples.input_size``)."""
 
 
 _BITS: dict = {}
@@ -113,10 +131,11 @@ def process_views(ctx: RoomContext, views) -> dict[str, np.ndarray]:
             freebits[obs.free_of(f)] |= np.uint16(1 << i)
             occbits[obs.occ_of(f)] |= np.uint16(1 << i)
         freebits[obs.sphere_free] = np.uint16(0xFFFF)
-        rays = ViewRays(freebits, occbits, grid, ctx.T_world_cam[v], ctx.depth_max_m)
+        rays = ViewRays(freebits, occbits, grid, ctx.T_world_cam[v], ctx.depth_max_m,
+                        ctx.geometry)
         candidates = []
         for m in range(4):
-            ahead = lookahead_frames(ctx.move, ctx.move2, v, m)
+            ahead = lookahead_frames(ctx.move, v, m, ctx.lookahead)
             if not ahead:
                 candidates.append(None)
                 continue
@@ -146,9 +165,10 @@ def process_views(ctx: RoomContext, views) -> dict[str, np.ndarray]:
             rows["n_tied"].append(n_tied)
             rows["all_zero"].append(all_zero)
             rows["utility_map"].append(umap)
-            rows["utility"].append(utility_input(umap))
-    return {k: np.asarray(rows[k], dtype=SAMPLE_KEYS[k][0]).reshape((-1,) + SAMPLE_KEYS[k][1])
-            for k in rows}
+            rows["utility"].append(utility_input(umap, ctx.input_size))
+    keys = schema({"map_fov_deg": (ctx.geometry.fov_h_deg, ctx.geometry.fov_v_deg),
+                   "map_step_deg": ctx.geometry.step_deg, "input_size": ctx.input_size})
+    return {k: np.asarray(rows[k], dtype=keys[k][0]).reshape((-1,) + keys[k][1]) for k in rows}
 
 
 def concat(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
@@ -169,28 +189,32 @@ def room_samples(ctx: RoomContext, jobs: int = 1, scheduler: str | None = None,
     return concat(parts)
 
 
-def view_inputs(depth_m: np.ndarray, camera: Camera) -> dict[str, np.ndarray]:
-    """Per-view 64 x 64 depth inputs: (V, 64, 64) float32 ``depth`` and ``scaled_depth``."""
-    return {"depth": np.stack([resize_input(d) for d in depth_m]),
-            "scaled_depth": np.stack([scaled_depth_input(d, camera) for d in depth_m])}
+def view_inputs(depth_m: np.ndarray, camera: Camera, size: int,
+                geometry: MapGeometry) -> dict[str, np.ndarray]:
+    """Per-view size x size depth inputs: (V, size, size) float32 ``depth`` and
+    ``scaled_depth`` (its box on the utility map of ``geometry``)."""
+    return {"depth": np.stack([resize_input(d, size) for d in depth_m]),
+            "scaled_depth": np.stack([scaled_depth_input(d, camera, size, geometry)
+                                      for d in depth_m])}
 
 
 # --------------------------------------------------------------------------- #
 # The straightforward path
 # --------------------------------------------------------------------------- #
 def reference_sample(depth_m: np.ndarray, T_world_cam: np.ndarray, camera: Camera, grid: Grid,
-                     sphere_free: np.ndarray, move: np.ndarray, move2: np.ndarray, view: int,
-                     history, depth_max_m: float, pixel_stride: int) -> tuple[np.ndarray, np.ndarray]:
-    """(utility_map (110, 120) uint8, gains (4,) int32) of one sample, integrating the
-    history and each direction's look-ahead frames from scratch."""
+                     sphere_free: np.ndarray, move: np.ndarray, view: int, history,
+                     depth_max_m: float, pixel_stride: int, lookahead: int,
+                     geometry: MapGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """(utility_map (H, W) uint8, gains (4,) int32) of one sample, integrating the
+    history and each direction's look-ahead frames (K = ``lookahead``) from scratch."""
     state = empty_state(grid, sphere_free)
     for f in [view, *history]:
         integrate(state, grid, depth_m[f], T_world_cam[f], camera, depth_max_m, pixel_stride)
-    umap = utility_map_reference(state, grid, T_world_cam[view], depth_max_m)
+    umap = utility_map_reference(state, grid, T_world_cam[view], depth_max_m, geometry)
     base = np.count_nonzero(state == OCCUPIED)
     gains = np.full(4, -1, dtype=np.int32)
     for m in range(4):
-        ahead = lookahead_frames(move, move2, view, m)
+        ahead = lookahead_frames(move, view, m, lookahead)
         if not ahead:
             continue
         s2 = state.copy()
@@ -208,15 +232,17 @@ def build_room_samples(room: str, frames, vol: RoomVolume, base, cfg,
                        progress: bool = False) -> dict[str, np.ndarray]:
     """Every array of the room's samples file (``nbv.samplefile`` schema)."""
     g = frames.graph
+    geometry = MapGeometry.of(cfg.map_fov_deg, cfg.map_step_deg)
     ctx = RoomContext(room=room, obs=vol.obs, T_world_cam=g.T_world_cam, neighbours=g.neighbours,
-                      move=g.move, move2=g.move2, levels=tuple(cfg.levels),
+                      move=g.move, levels=tuple(cfg.levels),
                       max_combinations=cfg.max_combinations, seed=base.seed,
-                      depth_max_m=base.depth_max_m, tie_break=cfg.tie_break)
+                      depth_max_m=base.depth_max_m, tie_break=cfg.tie_break, geometry=geometry,
+                      lookahead=cfg.lookahead, input_size=cfg.input_size)
     arrays = room_samples(ctx, cfg.jobs, cfg.scheduler, progress)
     if cfg.all_zero == "drop":
         keep = ~arrays["all_zero"]
         arrays = {k: a[keep] for k, a in arrays.items()}
-    arrays.update(view_inputs(frames.depth_m, frames.camera))
+    arrays.update(view_inputs(frames.depth_m, frames.camera, cfg.input_size, geometry))
     return arrays
 
 

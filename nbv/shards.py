@@ -2,8 +2,12 @@
 
 A shard holds N balanced samples of one split (train, val or test). The schema is
 ``SCHEMA`` (one entry per array: per-sample shape, dtype, unit, meaning) and
-``ATTRS`` (file attributes); ``docs/dataset-schema.md`` renders both, and a test
-checks that every key and attribute the writer emits is documented there.
+``ATTRS`` (file attributes, and ``DESIGN_ATTRS``: the design settings of
+``nbv.design`` a shard records where they differ from their implied values);
+``docs/dataset-schema.md`` renders them, and a test checks that every key and
+attribute the writer emits is documented there. The shapes in ``SCHEMA`` are those of
+the default settings; ``shapes(settings)`` gives them for any (the utility map follows
+``samples.map_fov_deg`` / ``samples.map_step_deg``, the inputs ``samples.input_size``).
 
 Storage: every array is chunked along the sample axis (``CHUNK_ROWS`` samples per
 chunk), byte-shuffled, compressed (``gzip`` level ``GZIP_LEVEL`` by default; the
@@ -26,10 +30,10 @@ from typing import Iterable, Iterator, Sequence
 import h5py
 import numpy as np
 
-from . import __version__
+from . import __version__, design
 from .io import H5_LIBVER, atomic_path
-from .samplefile import MAX_HISTORY
-from .utility import INPUT_SIZE, MAP_H, MAP_W
+from .samplefile import INPUT_KEYS, MAX_HISTORY
+from .utility import INPUT_SIZE, MAP_H, MAP_W, MapGeometry
 
 SHARD_SCHEMA = "nbv-shard/1"
 SPLITS = ("train", "val", "test")
@@ -51,8 +55,9 @@ class Field:
 S = (INPUT_SIZE, INPUT_SIZE)
 SCHEMA: dict[str, Field] = {
     "depth": Field(S, np.float32, "m",
-                   "z-depth of the current view resized to 64 x 64 with INTER_AREA; 0 = no "
-                   "return (pixels mixing returns and misses average towards 0)"),
+                   "z-depth of the current view resized to 64 x 64 (``samples.input_size``) "
+                   "with INTER_AREA; 0 = no return (pixels mixing returns and misses "
+                   "average towards 0)"),
     "scaled_depth": Field(S, np.float32, "m",
                           "the view's depth resized into the box of the utility input its "
                           "frustum covers (the CNN2DScaled input), 0 outside"),
@@ -61,11 +66,13 @@ SCHEMA: dict[str, Field] = {
                      "of unexplored rays)"),
     "utility_map": Field((MAP_H, MAP_W), np.uint8, "1",
                          "binary utility map, 1 = unexplored, row 0 = top (image up), "
-                         "0.9 degree grid over 108 x 99 degrees"),
+                         "0.9 degree grid over 108 x 99 degrees (``samples.map_step_deg``, "
+                         "``samples.map_fov_deg``)"),
     "label": Field((), np.int8, "class",
-                   "OracleDepth2 label: 0 up, 1 down, 2 left, 3 right"),
+                   "OracleDepthK label (K = ``samples.lookahead``, 2 by default): 0 up, "
+                   "1 down, 2 left, 3 right"),
     "gains": Field((4,), np.int32, "voxels",
-                   "OracleDepth2 gain per direction (up, down, left, right): voxels that "
+                   "OracleDepthK gain per direction (up, down, left, right): voxels that "
                    "become occupied; -1 = no move that way"),
     "n_tied": Field((), np.int8, "count",
                     "number of directions sharing the best gain (1 = no tie); the label "
@@ -98,6 +105,27 @@ ATTRS: dict[str, str] = {
     "code_version": "version of the ``nbv`` package that wrote the file",
 }
 JSON_ATTRS = ("rooms", "levels")
+DESIGN_ATTRS: dict[str, str] = {
+    "map_fov_deg": "utility map field of view [horizontal, vertical] in degrees "
+                   "(``samples.map_fov_deg``); absent = [108, 99]",
+    "map_step_deg": "utility map angular step in degrees (``samples.map_step_deg``); "
+                    "absent = 0.9",
+    "lookahead": "K of the OracleDepthK labels and gains (``samples.lookahead``); absent = 2",
+    "input_size": "side of ``depth``, ``scaled_depth`` and ``utility`` "
+                  "(``samples.input_size``); absent = 64",
+}
+"""Optional attributes: a design setting, written only where it differs from its
+implied value (``nbv.design``)."""
+
+
+def shapes(settings) -> dict[str, tuple[int, ...]]:
+    """Per-sample shape of every key of ``SCHEMA`` for the data settings ``settings``."""
+    size = int(settings["input_size"])
+    out = {k: f.shape for k, f in SCHEMA.items()}
+    out.update({k: (size, size) for k in INPUT_KEYS})
+    out["utility_map"] = MapGeometry.of(settings["map_fov_deg"], settings["map_step_deg"]).shape
+    return out
+
 
 class ShardError(ValueError):
     """A shard is missing, truncated, corrupt or of another schema; or a bad request.
@@ -129,7 +157,9 @@ def write_shard(path: str | Path, arrays: dict[str, np.ndarray], attrs: dict,
     Args:
         arrays: every key of ``SCHEMA`` as (N, *shape) arrays of the schema dtype.
         attrs: every attribute of ``ATTRS`` except ``schema``, ``n_samples`` and
-            ``code_version`` (filled in here); ``rooms``/``levels`` as lists.
+            ``code_version`` (filled in here); ``rooms``/``levels`` as lists; and the
+            design settings that differ from their implied values (``DESIGN_ATTRS``,
+            ``nbv.design.recorded``), which set the arrays' shapes.
         compression: ``none``, ``lzf`` or ``gzip`` (at ``level``).
     """
     path = Path(path)
@@ -138,17 +168,20 @@ def write_shard(path: str | Path, arrays: dict[str, np.ndarray], attrs: dict,
     extra = set(arrays) - set(SCHEMA)
     assert not missing and not extra, (sorted(missing), sorted(extra))
     n = len(arrays["label"])
+    want = shapes(design.of(attrs))
     for key, fld in SCHEMA.items():
         a = arrays[key]
-        assert a.dtype == fld.dtype and a.shape == (n, *fld.shape), (key, a.dtype, a.shape)
+        assert a.dtype == fld.dtype and a.shape == (n, *want[key]), (key, a.dtype, a.shape)
     full = {**attrs, "schema": SHARD_SCHEMA, "n_samples": n, "code_version": __version__}
-    assert set(full) == set(ATTRS), sorted(set(full) ^ set(ATTRS))
+    extra = set(full) - set(ATTRS)
+    assert set(full) >= set(ATTRS) and extra <= set(DESIGN_ATTRS), sorted(set(full) ^ set(ATTRS))
+    assert design.recorded({k: full[k] for k in extra}).keys() == extra, "implied value recorded"
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w", libver=H5_LIBVER) as f:
-            for key, fld in SCHEMA.items():
+            for key in SCHEMA:
                 f.create_dataset(key, data=np.ascontiguousarray(arrays[key]),
-                                 chunks=(max(1, min(n, chunk_rows)), *fld.shape), **filt)
-            for name in ATTRS:
+                                 chunks=(max(1, min(n, chunk_rows)), *want[key]), **filt)
+            for name in [*ATTRS, *(a for a in DESIGN_ATTRS if a in extra)]:
                 value = full[name]
                 f.attrs[name] = json.dumps(list(value)) if name in JSON_ATTRS else value
     return path
@@ -185,6 +218,10 @@ def _structure_problems(f: h5py.File) -> tuple[list[str], dict]:
             problems.append(f"attribute {name!r}: not a JSON list: {attrs[name]!r}")
     problems += [f"array {k!r} missing" for k in SCHEMA if k not in f]
     problems += [f"unknown array {k!r}" for k in f if k not in SCHEMA]
+    try:
+        want = shapes(design.of(attrs))
+    except (TypeError, ValueError, IndexError) as exc:
+        return [*problems, f"design attributes unreadable ({type(exc).__name__}: {exc})"], attrs
     n = attrs.get("n_samples")
     for key, fld in SCHEMA.items():
         if key not in f:
@@ -195,8 +232,8 @@ def _structure_problems(f: h5py.File) -> tuple[list[str], dict]:
             continue
         if ds.dtype != fld.dtype:
             problems.append(f"{key}: dtype {ds.dtype}, expected {np.dtype(fld.dtype)}")
-        if ds.shape[1:] != fld.shape or ds.shape[:1] != (n,):
-            problems.append(f"{key}: shape {ds.shape}, expected {(n, *fld.shape)}")
+        if ds.shape[1:] != want[key] or ds.shape[:1] != (n,):
+            problems.append(f"{key}: shape {ds.shape}, expected {(n, *want[key])}")
     return problems, attrs
 
 
@@ -273,19 +310,35 @@ def shard_paths(paths: str | Path | Sequence[str | Path]) -> list[Path]:
     return out
 
 
-def load_shards(paths: Sequence[Path], keys: Sequence[str]) -> tuple[dict[str, np.ndarray],
-                                                                      list[dict]]:
+def check_settings(path: str | Path, attrs: dict, expect: dict) -> None:
+    """ShardError naming the parameter when the shard's design settings (``nbv.design``)
+    differ from ``expect``."""
+    diff = design.differences(design.of(attrs, expect), expect)
+    if diff:
+        raise ShardError(path, f"made with other settings: {diff[0]} (rerun the samples and "
+                               "dataset stages)")
+
+
+def load_shards(paths: Sequence[Path], keys: Sequence[str],
+                expect: dict | None = None) -> tuple[dict[str, np.ndarray], list[dict]]:
     """Concatenate ``keys`` of several shards into preallocated in-memory arrays.
 
     Whole datasets are read straight into the output (``read_direct``): no
-    per-sample reads and no second copy. Returns (arrays, attrs of every shard).
+    per-sample reads and no second copy. ``expect``: the data settings every shard
+    must have (``nbv.design.data_settings``); without it, the first shard's. Returns
+    (arrays, attrs of every shard).
     """
     metas = []
     for p in paths:
         attrs = read_attrs(p)
         metas.append(attrs)
+    if expect is None and metas:
+        expect = design.of(metas[0])
+    for p, attrs in zip(paths, metas):
+        check_settings(p, attrs, expect)
+    want = shapes({**design.IMPLIED, **(expect or {})})
     total = sum(int(a["n_samples"]) for a in metas)
-    arrays = {k: np.empty((total, *SCHEMA[k].shape), SCHEMA[k].dtype) for k in keys}
+    arrays = {k: np.empty((total, *want[k]), SCHEMA[k].dtype) for k in keys}
     lo = 0
     for p, attrs in zip(paths, metas):
         n = int(attrs["n_samples"])

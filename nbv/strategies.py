@@ -12,8 +12,9 @@ strategy        score of direction m at view v, state S
 ==============  ========================================================================
 Random          a uniform draw in [0, 1) per direction, from a generator seeded with
                 (base.seed, crc32(room), start, crc32("Random"))
-BaseGain        sum of the 110 x 120 utility map of (S, v) over triangle m
-                (``nbv.utility.base_gains``)
+BaseGain        sum of the (110 x 120 by default) utility map of (S, v) over triangle m
+                (``nbv.utility.base_gains``; over half m when ``train.partition`` is
+                halves)
 BaseGainRec     the same over half m (top, bottom, left, right halves, overlapping)
 Count           distinct unknown voxels seen by the depth camera's pixel rays (every
                 ``count_pixel_stride``-th row and column, pixel centres) from the view
@@ -22,11 +23,13 @@ Count           distinct unknown voxels seen by the depth camera's pixel rays (e
                 et al. 2013, "unknown voxels visible from the candidate")
 OracleDepthK    voxels that become occupied when the true depth of the views 1..K moves
                 ahead in direction m (each move repeated in the new view's own frame) is
-                integrated into S; K = 2 is ``nbv.oracle.lookahead_frames``, the label's
-                definition, so OracleDepth2 is the policy the models imitate
+                integrated into S (``nbv.oracle.lookahead_frames``, the label's
+                definition): OracleDepthK with K = ``samples.lookahead`` (2 by default)
+                is the policy the models imitate
 <model>         the trained network's logits on the inputs the dataset stores for the
-                same state (``nbv.inputs.build_inputs`` of the view's 64 x 64 depth, its
-                scaled depth and ``utility_input`` of the utility map of (S, v))
+                same state (``nbv.inputs.build_inputs`` of the view's S x S depth, its
+                scaled depth and ``utility_input`` of the utility map of (S, v), with the
+                partition ``train.partition``)
 CombGain        g_m / max(g) + w * p_m: g_m is an entropy gain at the view j = move[v, m],
                 the mean, over the utility-map rays of j (every ``combgain_ray_stride``-th
                 row and column), of the entropy the ray walks through before its first
@@ -170,17 +173,9 @@ def entropy_gain(state: np.ndarray, grid, T_world_cam: np.ndarray, rays_cam: np.
 
 def lookahead(graph, v: int, m: int, k: int) -> list[int]:
     """The views 1..k moves ahead of ``v`` in direction ``m`` (each move from the view
-    reached, in its own frame), stopping where a move does not exist. k = 2 is
-    ``nbv.oracle.lookahead_frames`` (the labels' definition)."""
-    if k == 2:
-        return lookahead_frames(graph.move, graph.move2, v, m)
-    out, cur = [], int(v)
-    for _ in range(k):
-        cur = int(graph.move[cur, m])
-        if cur == NO_MOVE:
-            break
-        out.append(cur)
-    return out
+    reached, in its own frame), stopping where a move does not exist:
+    ``nbv.oracle.lookahead_frames``, the labels' definition."""
+    return lookahead_frames(graph.move, v, m, k)
 
 
 def run_seed(seed: int, room: str, start: int, strategy: str) -> list[int]:
@@ -206,7 +201,8 @@ class Strategy:
 
     def utility_map(self, view: int, state: np.ndarray) -> np.ndarray:
         room = self.room
-        return utility_map(state, room.grid, room.graph.T_world_cam[view], room.depth_max_m)
+        return utility_map(state, room.grid, room.graph.T_world_cam[view], room.depth_max_m,
+                           room.geometry)
 
     def per_move(self, view: int, score_pose) -> np.ndarray:
         """(4,) ``score_pose(T_world_cam)`` of the pose each direction moves to, in
@@ -236,9 +232,9 @@ class BaseGain(Strategy):
 
     uses_utility_map = True
 
-    def __init__(self, halves: bool = False):
+    def __init__(self, halves: bool = False, name: str | None = None):
         self.halves = halves
-        self.name = "BaseGainRec" if halves else "BaseGain"
+        self.name = name or ("BaseGainRec" if halves else "BaseGain")
 
     def scores(self, view, state):
         return base_gains(self.utility_map(view, state), halves=self.halves).astype(np.float64)
@@ -304,18 +300,20 @@ class OracleDepth(_Stamped):
 
 
 class Learned(Strategy):
-    """A trained network (``models/<name>/model.pt``) on the dataset's inputs."""
+    """A trained network (``models/<name>/model.pt``) on the dataset's inputs, their
+    utility channels partitioned by ``partition`` (``train.partition``)."""
 
-    def __init__(self, name: str, net):
+    def __init__(self, name: str, net, partition: str = "triangles"):
         from .inputs import sources
 
         self.name = name
         self.net = net
+        self.partition = partition
         self.sources = sources(name)
         self.uses_utility_map = "utility" in self.sources
 
     def inputs(self, view: int, state: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-        """((1, C, 64, 64) float32 network input, (110, 120) uint8 utility map or None
+        """((1, C, S, S) float32 network input, (H, W) uint8 utility map or None
         when the model reads no utility channel)."""
         from .inputs import build_inputs
 
@@ -323,8 +321,9 @@ class Learned(Strategy):
         umap = self.utility_map(view, state) if self.uses_utility_map else None
         arrays = {"depth": room.depth_input[view][None],
                   "scaled_depth": room.scaled_depth_input[view][None],
-                  "utility": None if umap is None else utility_input(umap)[None]}
-        x = build_inputs(self.name, {k: arrays[k] for k in self.sources}, room.depth_max_m)
+                  "utility": None if umap is None else utility_input(umap, room.input_size)[None]}
+        x = build_inputs(self.name, {k: arrays[k] for k in self.sources}, room.depth_max_m,
+                         self.partition)
         return x, umap
 
     def logits(self, view: int, state: np.ndarray) -> np.ndarray:
@@ -348,11 +347,12 @@ class CombGain(Strategy):
         self.cnn = cnn_depth
         self.ray_stride = ray_stride
         self.cnn_weight = cnn_weight
-        self._rays = map_rays_cam()[::ray_stride, ::ray_stride].reshape(-1, 3)
 
     def reset(self, room, start, seed):
         super().reset(room, start, seed)
         self.cnn.reset(room, start, seed)
+        s = self.ray_stride
+        self._rays = map_rays_cam(room.geometry)[::s, ::s].reshape(-1, 3)
 
     def gains(self, view: int, state: np.ndarray) -> np.ndarray:
         """(4,) mean entropy (bits per ray) at each candidate view, -1 without a move."""
@@ -377,15 +377,25 @@ class CombGain(Strategy):
 # --------------------------------------------------------------------------- #
 # Building the strategy list
 # --------------------------------------------------------------------------- #
-def load_network(models_dir: str | Path, name: str, weights_path=None):
+def load_network(models_dir: str | Path, name: str, weights_path=None,
+                 settings: tuple[dict, str] | None = None):
     """The trained network of model ``name`` from ``models_dir/<name>/model.pt``, ready
     for single-sample CPU inference (eval mode; a CNN with batch norm folded).
 
     Raises StrategySkipped when the model was skipped by training (``skipped.json``),
     its checkpoint is missing, or an MLP model lacks its ResNet-101 weights;
-    ``nbv.checkpoint.CheckpointError`` when a checkpoint exists but is unusable.
+    ``nbv.checkpoint.CheckpointError`` when a checkpoint exists but is unusable, or was
+    trained with design settings other than ``settings`` = (data settings, partition)
+    (``nbv.checkpoint.check_settings``).
     """
-    from .checkpoint import CHECKPOINT_FILE, SKIPPED_FILE, ModelSkipped, build_model, load_trained
+    from .checkpoint import (
+        CHECKPOINT_FILE,
+        SKIPPED_FILE,
+        ModelSkipped,
+        build_model,
+        check_settings,
+        load_trained,
+    )
     from .nets import ExHistCNN, for_inference
     from .resnet import MissingWeights
 
@@ -396,6 +406,8 @@ def load_network(models_dir: str | Path, name: str, weights_path=None):
         ckpt = load_trained(folder, name)
     except ModelSkipped as exc:
         raise StrategySkipped(str(exc)) from None
+    if settings is not None:
+        check_settings(ckpt, *settings)
     try:
         net = build_model(ckpt, weights_path)
     except MissingWeights as exc:
@@ -404,12 +416,17 @@ def load_network(models_dir: str | Path, name: str, weights_path=None):
 
 
 def build_strategies(names, cfg, models_dir: str | Path | None, weights_path=None,
-                     networks: dict | None = None) -> tuple[list[Strategy], dict[str, str]]:
+                     networks: dict | None = None, partition: str = "triangles",
+                     data_settings: dict | None = None
+                     ) -> tuple[list[Strategy], dict[str, str]]:
     """The strategies ``names`` (``explore.strategies``) and {skipped name: reason}.
 
-    Learned strategies load ``models_dir/<name>/model.pt`` (``load_network``) unless
-    ``networks`` already holds a network for the name (tests, benchmarks); CombGain
-    needs CNNDepth's. ``cfg`` is the ``explore`` section.
+    Learned strategies load ``models_dir/<name>/model.pt`` (``load_network``, which
+    refuses a model trained with design settings other than ``data_settings`` and
+    ``partition`` when ``data_settings`` is given) unless ``networks`` already holds a
+    network for the name (tests, benchmarks); CombGain needs CNNDepth's. ``cfg`` is the
+    ``explore`` section; ``partition`` (``train.partition``) is BaseGain's and the
+    learned models' partition.
     """
     from .names import MODEL_INPUTS
 
@@ -420,7 +437,9 @@ def build_strategies(names, cfg, models_dir: str | Path | None, weights_path=Non
         if name not in networks:
             if models_dir is None:
                 raise StrategySkipped(f"{name}: no models folder given")
-            networks[name] = load_network(models_dir, name, weights_path)
+            networks[name] = load_network(models_dir, name, weights_path,
+                                          None if data_settings is None
+                                          else (data_settings, partition))
         return networks[name]
 
     out: list[Strategy] = []
@@ -429,7 +448,8 @@ def build_strategies(names, cfg, models_dir: str | Path | None, weights_path=Non
             if name == "Random":
                 out.append(RandomStrategy())
             elif name in ("BaseGain", "BaseGainRec"):
-                out.append(BaseGain(halves=name == "BaseGainRec"))
+                out.append(BaseGain(halves=name == "BaseGainRec" or partition == "halves",
+                                    name=name))
             elif name == "Count":
                 out.append(Count(cfg.count_pixel_stride))
             elif name in ("OracleDepth", "OracleDepth2", "OracleDepth3"):
@@ -442,7 +462,7 @@ def build_strategies(names, cfg, models_dir: str | Path | None, weights_path=Non
                 out.append(CombGain(Learned("CNNDepth", net), cfg.combgain_ray_stride,
                                     cfg.combgain_cnn_weight))
             elif name in MODEL_INPUTS:
-                out.append(Learned(name, network(name)))
+                out.append(Learned(name, network(name), partition))
             else:
                 raise ValueError(f"explore.strategies: unknown strategy {name!r}")
         except StrategySkipped as exc:

@@ -38,7 +38,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from . import checkpoint
+from . import checkpoint, design
 from .checkpoint import CHECKPOINT_FILE, batches, resolve_device, save_checkpoint
 from .config import Train as TrainConfig
 from .inputs import ArrayData, Data, n_channels, subset
@@ -107,13 +107,16 @@ def write_history(path: Path, rows: list[dict]) -> None:
 
 
 def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainConfig,
-                out_dir: str | Path, seed: int, progress: bool = True) -> dict:
+                out_dir: str | Path, seed: int, progress: bool = True,
+                data_settings: dict | None = None) -> dict:
     """Train ``model_name`` and write model.pt, history.csv, metrics.json into ``out_dir``.
 
     Args:
         train_data, val_data: :class:`Data` with the model's input channels.
         cfg: the ``train`` section (epochs, batch size, SGD, device, subsets, MLP weights).
         seed: this model's seed (``model_seed(params.base.seed, model_name)``).
+        data_settings: the data's design settings (``nbv.design.data_settings``; None =
+            the implied ones), recorded in the checkpoint; ``input_size`` sizes a CNN.
     Returns:
         The content of metrics.json plus the timings ``TIMING_KEYS`` (not written).
     Raises:
@@ -138,7 +141,9 @@ def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainCon
     t_start = time.perf_counter()
     with torch.random.fork_rng(devices=cuda):
         torch.manual_seed(seed)
-        model = make_model(model_name, cfg.mlp_weights_path, cfg.mlp_input_size).to(device)
+        size = (data_settings or design.IMPLIED)["input_size"]
+        model = make_model(model_name, cfg.mlp_weights_path, cfg.mlp_input_size,
+                           size).to(device)
         if model_name in MLP_MODELS:  # frozen extractor: compute its features once
             train_data = _features(model.features, train_data, train_idx, batch_size, device,
                                    progress, f"{model_name} features (train)")
@@ -168,7 +173,7 @@ def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainCon
             if improved:
                 best = row
                 save_checkpoint(out_dir / CHECKPOINT_FILE, model_name, model, net, cfg, seed,
-                                 epoch, row, len(train_idx), len(val_idx))
+                                 epoch, row, len(train_idx), len(val_idx), data_settings)
             if progress:
                 print(f"{tag}: train loss {tr_loss:.4f} acc {tr_acc:.3f} | val loss "
                       f"{va_loss:.4f} acc {va_acc:.3f}{'  (best)' if improved else ''}", flush=True)

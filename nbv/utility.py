@@ -1,45 +1,85 @@
 """Utility maps (the history encoding) and their partitions (docs/method.md sections 6, 7).
 
 The one place that defines the map's angular grid, the triangular and half-plane
-partitions, and the 64 x 64 network inputs. The samples stage, the dataset reader
-and the exploration benchmark all call these functions, so what a model is trained
-on is what it sees when it explores.
+partitions, and the network inputs (64 x 64 by default). The samples stage, the
+dataset reader and the exploration benchmark all call these functions, so what a
+model is trained on is what it sees when it explores.
 
-Map layout: a (110, 120) uint8 array, row 0 = top (image up); pixel (i, j) has
-azimuth a = (j + 0.5) * 0.9 - 54 degrees (positive right) and elevation
-e = 49.5 - (i + 0.5) * 0.9 degrees (positive up); its camera-frame ray is
-(cos e sin a, -sin e, cos e cos a). 1 = unexplored (the ray reaches an unknown
-voxel through free space, before any occupied one, within the sensor range).
+Map layout (``MapGeometry``: field of view F_h x F_v degrees at a step of s degrees,
+``samples.map_fov_deg`` and ``samples.map_step_deg``): an (F_v / s, F_h / s) uint8
+array, row 0 = top (image up); pixel (i, j) has azimuth a = (j + 0.5) * s - F_h / 2
+degrees (positive right) and elevation e = F_v / 2 - (i + 0.5) * s degrees (positive
+up); its camera-frame ray is (cos e sin a, -sin e, cos e cos a). 1 = unexplored (the
+ray reaches an unknown voxel through free space, before any occupied one, within the
+sensor range). The authors' map, the default (``DEFAULT_MAP``): 108 x 99 degrees at
+0.9 degrees, (110, 120).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import lru_cache
 
 import cv2
 import numba
 import numpy as np
 
+from . import design
 from .camera import Camera
 from .volume import max_steps, traverse
 
-MAP_H, MAP_W = 110, 120
-MAP_STEP_DEG = 0.9
-MAP_HALF_FOV_H_DEG = 54.0   # 108 degrees horizontally
-MAP_HALF_FOV_V_DEG = 49.5   # 99 degrees vertically
-INPUT_SIZE = 64
+
+@dataclass(frozen=True)
+class MapGeometry:
+    """The utility map's angular grid: field of view ``fov_h_deg`` x ``fov_v_deg``
+    (horizontal x vertical, centred on the optical axis) at ``step_deg`` degrees."""
+
+    fov_h_deg: float
+    fov_v_deg: float
+    step_deg: float
+
+    def __post_init__(self):
+        for name in ("fov_h_deg", "fov_v_deg"):
+            n = getattr(self, name) / self.step_deg
+            if not (self.step_deg > 0 and 0 < getattr(self, name) < 180
+                    and abs(n - round(n)) < 1e-6):
+                raise ValueError(f"map {name}: {getattr(self, name)} must be in (0, 180) and a "
+                                 f"multiple of the step {self.step_deg}")
+
+    @classmethod
+    def of(cls, fov_deg, step_deg: float) -> "MapGeometry":
+        """From ``samples.map_fov_deg`` ([h, v]) and ``samples.map_step_deg``."""
+        return cls(float(fov_deg[0]), float(fov_deg[1]), float(step_deg))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(rows, columns) = (fov_v / step, fov_h / step)."""
+        return (int(round(self.fov_v_deg / self.step_deg)),
+                int(round(self.fov_h_deg / self.step_deg)))
+
+    @property
+    def n_rays(self) -> int:
+        return self.shape[0] * self.shape[1]
 
 
-def map_angles_deg(height: int = MAP_H, width: int = MAP_W) -> tuple[np.ndarray, np.ndarray]:
+DEFAULT_MAP = MapGeometry.of(design.IMPLIED["map_fov_deg"], design.IMPLIED["map_step_deg"])
+"""The authors' map: 108 x 99 degrees at 0.9 degrees (what files that record no
+geometry hold; ``nbv.design``)."""
+MAP_H, MAP_W = DEFAULT_MAP.shape    # 110, 120
+INPUT_SIZE = design.IMPLIED["input_size"]  # 64
+
+
+def map_angles_deg(geometry: MapGeometry = DEFAULT_MAP) -> tuple[np.ndarray, np.ndarray]:
     """(H, W) azimuth and elevation of every map pixel centre, degrees."""
-    a = (np.arange(width) + 0.5) * MAP_STEP_DEG - MAP_HALF_FOV_H_DEG
-    e = MAP_HALF_FOV_V_DEG - (np.arange(height) + 0.5) * MAP_STEP_DEG
+    height, width = geometry.shape
+    a = (np.arange(width) + 0.5) * geometry.step_deg - geometry.fov_h_deg / 2
+    e = geometry.fov_v_deg / 2 - (np.arange(height) + 0.5) * geometry.step_deg
     return np.meshgrid(a, e)
 
 
-def map_rays_cam() -> np.ndarray:
-    """(110, 120, 3) float64 unit ray directions of the map pixels, camera frame."""
-    az, el = (np.radians(x) for x in map_angles_deg())
+def map_rays_cam(geometry: MapGeometry = DEFAULT_MAP) -> np.ndarray:
+    """(H, W, 3) float64 unit ray directions of the map pixels, camera frame."""
+    az, el = (np.radians(x) for x in map_angles_deg(geometry))
     return np.stack([np.cos(el) * np.sin(az), -np.sin(el), np.cos(el) * np.cos(az)], axis=2)
 
 
@@ -74,6 +114,19 @@ def half_masks(height: int, width: int) -> np.ndarray:
     return m
 
 
+PARTITIONS = {"triangles": triangle_masks, "halves": half_masks}
+"""``train.partition``: the four direction masks of a map or input of a given shape."""
+
+
+def partition_masks(partition: str, height: int, width: int) -> np.ndarray:
+    """(4, H, W) bool masks of ``partition`` (triangles or halves), up, down, left, right."""
+    try:
+        return PARTITIONS[partition](height, width)
+    except KeyError:
+        raise ValueError(f"train.partition: unknown {partition!r}; known: "
+                         f"{', '.join(PARTITIONS)}") from None
+
+
 def base_gains(utility_map: np.ndarray, halves: bool = False) -> np.ndarray:
     """(4,) sums of the full-resolution map over each triangle (BaseGain) or half
     (BaseGainRec), in direction order up, down, left, right."""
@@ -82,7 +135,7 @@ def base_gains(utility_map: np.ndarray, halves: bool = False) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- #
-# 64 x 64 network inputs
+# Network inputs (size x size, 64 by default)
 # --------------------------------------------------------------------------- #
 def resize_input(image: np.ndarray, size: int = INPUT_SIZE) -> np.ndarray:
     """(size, size) float32 area-averaged resize (``cv2.INTER_AREA``)."""
@@ -96,42 +149,51 @@ def utility_input(utility_map: np.ndarray, size: int = INPUT_SIZE) -> np.ndarray
     return np.clip(resize_input(utility_map, size), 0.0, 1.0)
 
 
-def scaled_depth_box(camera: Camera, size: int = INPUT_SIZE) -> tuple[int, int, int, int]:
+def scaled_depth_box(camera: Camera, size: int = INPUT_SIZE,
+                     geometry: MapGeometry = DEFAULT_MAP) -> tuple[int, int, int, int]:
     """(row0, row1, col0, col1) of the box the camera frustum covers in a size x size
     utility input, edges rounded to the nearest pixel boundary (docs/method.md section 7).
+    A map narrower than the frustum gives a box reaching past the input's edges.
 
-    For the default camera: columns 13.75..51.18 -> 14..51, rows 14.55..46.48 -> 15..46.
+    For the default camera and map: columns 13.75..51.18 -> 14..51, rows 14.55..46.48
+    -> 15..46.
     """
     az0 = -np.degrees(np.arctan(camera.cx / camera.fx))
     az1 = np.degrees(np.arctan((camera.width - camera.cx) / camera.fx))
     el0 = np.degrees(np.arctan(camera.cy / camera.fy))           # top edge, positive up
     el1 = -np.degrees(np.arctan((camera.height - camera.cy) / camera.fy))
-    col = lambda a: (a + MAP_HALF_FOV_H_DEG) / (2 * MAP_HALF_FOV_H_DEG) * size  # noqa: E731
-    row = lambda e: (MAP_HALF_FOV_V_DEG - e) / (2 * MAP_HALF_FOV_V_DEG) * size  # noqa: E731
+    half_h, half_v = geometry.fov_h_deg / 2, geometry.fov_v_deg / 2
+    col = lambda a: (a + half_h) / (2 * half_h) * size  # noqa: E731
+    row = lambda e: (half_v - e) / (2 * half_v) * size  # noqa: E731
     return (int(round(row(el0))), int(round(row(el1))), int(round(col(az0))), int(round(col(az1))))
 
 
-def scaled_depth_input(depth_m: np.ndarray, camera: Camera, size: int = INPUT_SIZE) -> np.ndarray:
+def scaled_depth_input(depth_m: np.ndarray, camera: Camera, size: int = INPUT_SIZE,
+                       geometry: MapGeometry = DEFAULT_MAP) -> np.ndarray:
     """(size, size) float32 depth (metres) resized into the frustum's box of the
-    utility input, zero outside (the CNN2DScaled input)."""
-    r0, r1, c0, c1 = scaled_depth_box(camera, size)
+    utility input, zero outside (the CNN2DScaled input); the part of the box outside
+    the input is cut off."""
+    r0, r1, c0, c1 = scaled_depth_box(camera, size, geometry)
+    box = cv2.resize(np.asarray(depth_m, dtype=np.float32), (c1 - c0, r1 - r0),
+                     interpolation=cv2.INTER_AREA)
     out = np.zeros((size, size), dtype=np.float32)
-    out[r0:r1, c0:c1] = cv2.resize(np.asarray(depth_m, dtype=np.float32), (c1 - c0, r1 - r0),
-                                   interpolation=cv2.INTER_AREA)
+    i0, j0 = max(r0, 0), max(c0, 0)
+    i1, j1 = min(r1, size), min(c1, size)
+    out[i0:i1, j0:j1] = box[i0 - r0:i1 - r0, j0 - c0:j1 - c0]
     return out
 
 
 # --------------------------------------------------------------------------- #
 # Ray-traced utility maps
 # --------------------------------------------------------------------------- #
-def map_rays_world(T_world_cam: np.ndarray) -> np.ndarray:
-    """(110 * 120, 3) float64 unit map rays of a camera in world coordinates."""
-    return map_rays_cam().reshape(-1, 3) @ np.asarray(T_world_cam)[:3, :3].T
+def map_rays_world(T_world_cam: np.ndarray, geometry: MapGeometry = DEFAULT_MAP) -> np.ndarray:
+    """(H * W, 3) float64 unit map rays of a camera in world coordinates."""
+    return map_rays_cam(geometry).reshape(-1, 3) @ np.asarray(T_world_cam)[:3, :3].T
 
 
 def utility_map_reference(state: np.ndarray, grid, T_world_cam: np.ndarray,
-                          max_range_m: float) -> np.ndarray:
-    """(110, 120) uint8 utility map of a camera pose in a dense flat ``state``: the
+                          max_range_m: float, geometry: MapGeometry = DEFAULT_MAP) -> np.ndarray:
+    """(H, W) uint8 utility map of a camera pose in a dense flat ``state``: the
     plain path (walk each whole ray with ``nbv.volume.traverse``, then decide); tests
     and the straightforward samples path use it, ``utility_map`` is the fast one.
 
@@ -140,12 +202,12 @@ def utility_map_reference(state: np.ndarray, grid, T_world_cam: np.ndarray,
     (Euclidean); 0 when it hits an occupied voxel first, stays free to max range,
     or leaves the grid.
     """
-    out = np.zeros(MAP_H * MAP_W, dtype=np.uint8)
+    out = np.zeros(geometry.n_rays, dtype=np.uint8)
     buf = np.empty(max_steps(grid, max_range_m, 1.0), dtype=np.int64)
     _utility_kernel(state, np.asarray(T_world_cam, dtype=np.float64)[:3, 3],
-                    map_rays_world(T_world_cam), float(max_range_m), grid.origin_index,
+                    map_rays_world(T_world_cam, geometry), float(max_range_m), grid.origin_index,
                     np.array(grid.shape, dtype=np.int64), 1.0 / grid.voxel_size_m, buf, out)
-    return out.reshape(MAP_H, MAP_W)
+    return out.reshape(geometry.shape)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -212,24 +274,25 @@ class ViewRays:
     """
 
     def __init__(self, freebits: np.ndarray, occbits: np.ndarray, grid, T_world_cam: np.ndarray,
-                 max_range_m: float):
+                 max_range_m: float, geometry: MapGeometry = DEFAULT_MAP):
         steps = max_steps(grid, max_range_m, 1.0)
-        n = MAP_H * MAP_W
+        self.shape = geometry.shape
+        n = geometry.n_rays
         self.F = np.zeros((n, steps), dtype=np.uint16)
         self.O = np.zeros((n, steps), dtype=np.uint16)
         self.L = np.zeros(n, dtype=np.int64)
         buf = np.empty(steps, dtype=np.int64)
         _gather_kernel(freebits, occbits, np.asarray(T_world_cam, dtype=np.float64)[:3, 3],
-                       map_rays_world(T_world_cam), float(max_range_m), grid.origin_index,
-                       np.array(grid.shape, dtype=np.int64), 1.0 / grid.voxel_size_m, buf,
-                       self.F, self.O, self.L)
+                       map_rays_world(T_world_cam, geometry), float(max_range_m),
+                       grid.origin_index, np.array(grid.shape, dtype=np.int64),
+                       1.0 / grid.voxel_size_m, buf, self.F, self.O, self.L)
 
     def maps(self, masks: np.ndarray) -> np.ndarray:
-        """(S, 110, 120) uint8 utility maps of the histories ``masks`` (S,) uint16."""
+        """(S, H, W) uint8 utility maps of the histories ``masks`` (S,) uint16."""
         masks = np.asarray(masks, dtype=np.uint16)
-        out = np.zeros((len(masks), MAP_H * MAP_W), dtype=np.uint8)
+        out = np.zeros((len(masks), self.F.shape[0]), dtype=np.uint8)
         _eval_kernel(self.F, self.O, self.L, masks, out)
-        return out.reshape(len(masks), MAP_H, MAP_W)
+        return out.reshape(len(masks), *self.shape)
 
 
 # --------------------------------------------------------------------------- #
@@ -317,21 +380,23 @@ def _utility_early_kernel(state, o, dirs, t_end, origin, shape, inv_v, max_n, ou
 _RAYS: dict = {}
 
 
-def _map_rays_cam_flat() -> np.ndarray:
-    """(13200, 3) camera-frame map rays, computed once (``nbv.utility.map_rays_cam``)."""
-    if "cam" not in _RAYS:
-        _RAYS["cam"] = map_rays_cam().reshape(-1, 3)
-    return _RAYS["cam"]
+def _map_rays_cam_flat(geometry: MapGeometry) -> np.ndarray:
+    """(H * W, 3) camera-frame map rays, computed once per geometry
+    (``nbv.utility.map_rays_cam``)."""
+    if geometry not in _RAYS:
+        _RAYS[geometry] = map_rays_cam(geometry).reshape(-1, 3)
+    return _RAYS[geometry]
 
 
-def utility_map(state: np.ndarray, grid, T_world_cam: np.ndarray, max_range_m: float) -> np.ndarray:
-    """(110, 120) uint8 utility map of a pose: identical to ``utility_map_reference``
+def utility_map(state: np.ndarray, grid, T_world_cam: np.ndarray, max_range_m: float,
+                geometry: MapGeometry = DEFAULT_MAP) -> np.ndarray:
+    """(H, W) uint8 utility map of a pose: identical to ``utility_map_reference``
     (same rays, same traversal, same rule; module docstring), several times faster."""
     assert state.dtype == np.uint8 and state.shape == (grid.n_voxels,), state.shape
     T = np.asarray(T_world_cam, dtype=np.float64)
-    dirs = _map_rays_cam_flat() @ T[:3, :3].T  # nbv.utility.map_rays_world, rays cached
-    out = np.zeros(MAP_H * MAP_W, dtype=np.uint8)
+    dirs = _map_rays_cam_flat(geometry) @ T[:3, :3].T  # nbv.utility.map_rays_world, cached
+    out = np.zeros(geometry.n_rays, dtype=np.uint8)
     _utility_early_kernel(state, T[:3, 3], dirs, float(max_range_m), grid.origin_index,
                           np.array(grid.shape, dtype=np.int64), 1.0 / grid.voxel_size_m,
                           max_steps(grid, max_range_m, 1.0), out)
-    return out.reshape(MAP_H, MAP_W)
+    return out.reshape(geometry.shape)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import time
 
+from nbv import design
 from nbv.config import ConfigError, load_params
 from nbv.dataset import DatasetError, build_dataset
 from nbv.io import atomic_dir, write_json
@@ -28,7 +29,8 @@ def main(argv=None) -> None:
     with exit_on(ConfigError, DatasetError, SamplesError):
         with atomic_dir(args.out) as tmp:
             manifest = build_dataset(args.samples, tmp, cfg, base.seed, base.depth_max_m,
-                                     exclude_rooms=params.explore.rooms, progress=True)
+                                     exclude_rooms=params.explore.rooms, progress=True,
+                                     expect=design.data_settings(params.samples))
     write_json(args.manifest, manifest)
     for s in SPLITS:
         c = manifest["counts"][s]

@@ -10,7 +10,15 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from nbv.checkpoint import CheckpointError, ModelSkipped, load_trained, model_seed, resolve_device
+from nbv import design
+from nbv.checkpoint import (
+    CheckpointError,
+    ModelSkipped,
+    check_settings,
+    load_trained,
+    model_seed,
+    resolve_device,
+)
 from nbv.config import ConfigError, load_params
 from nbv.dataset import MANIFEST_FILE, DatasetError
 from nbv.evaluate import UnseenSamples, confusion_png, evaluate_model, markdown_table
@@ -63,6 +71,7 @@ def main(argv=None) -> None:
                               out="output folder of the evaluation")
     tcfg, cfg, seed = params.train, params.evaluate, params.base.seed
     rooms = params.unseen_rooms
+    settings = design.data_settings(params.samples)
     import torch
 
     if cfg.num_threads:
@@ -72,7 +81,8 @@ def main(argv=None) -> None:
                  ValueError, OSError):
         protocol = _protocol(args.dataset)
         unseen = (UnseenSamples(args.samples, rooms, params.dataset.train_rooms, seed,
-                                params.dataset.cap_per_class) if rooms else None)
+                                params.dataset.cap_per_class, settings, tcfg.partition)
+                  if rooms else None)
         device = resolve_device(cfg.device, "evaluate.device")
         for model in tcfg.models:
             try:
@@ -81,7 +91,9 @@ def main(argv=None) -> None:
                 results[model] = {"skipped": True, "reason": str(exc)}
                 print(f"{model}: {exc}")
                 continue
-            data = open_split(args.dataset, "test", model, params.base.depth_max_m)
+            check_settings(ckpt, settings, tcfg.partition)
+            data = open_split(args.dataset, "test", model, params.base.depth_max_m, settings,
+                              tcfg.partition)
             mseed = model_seed(seed, model)
             r = evaluate_model(ckpt, data, cfg.batch_size, device, tcfg.mlp_weights_path,
                                cfg.max_test_samples, mseed, progress=True)

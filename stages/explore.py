@@ -8,6 +8,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from nbv import design
 from nbv.config import ConfigError, load_params
 from nbv.explore import run_room, summarise, trajectories
 from nbv.explore_report import write_report
@@ -37,7 +38,10 @@ def main(argv=None) -> None:
     with exit_on(ConfigError, ExploreError, SceneError, FramesError, VolumeError,
                  CheckpointError, OSError):
         strategies, skipped = build_strategies(cfg.strategies, cfg, args.models,
-                                               params.train.mlp_weights_path)
+                                               params.train.mlp_weights_path,
+                                               partition=params.train.partition,
+                                               data_settings=design.data_settings(
+                                                   params.samples))
         for name, why in skipped.items():
             print(f"{name}: skipped ({why})")
         if not strategies:

@@ -1,9 +1,12 @@
-"""DVC stage ``samples@<room>``: histories, utility maps and OracleDepth2 labels of one room."""
+"""DVC stage ``samples@<room>``: histories, utility maps and OracleDepthK labels of one room
+(K = ``samples.lookahead``); the file records the design settings that differ from
+their implied values (``nbv.design``)."""
 
 from __future__ import annotations
 
 import time
 
+from nbv import design
 from nbv.config_data import load_data_params, section_hash
 from nbv.frames import FRAMES_FILE, FramesError, read_frames
 from nbv.io import atomic_dir, write_json
@@ -32,8 +35,8 @@ def main(argv=None) -> None:
     seconds = round(time.perf_counter() - t0, 1)  # printed, not stored: outputs are
     # a function of their inputs and parameters (README, "Same inputs, same bytes")
     attrs = {"room": args.room, "n_views": frames.graph.n_views, "seed": base.seed,
-             "params_hash": section_hash(cfg) + section_hash(base),
-             "depth_max_m": base.depth_max_m}
+             "params_hash": section_hash(cfg, design.IMPLIED) + section_hash(base),
+             "depth_max_m": base.depth_max_m, **design.recorded(design.data_settings(cfg))}
     with atomic_dir(args.out) as tmp:
         write_samples(tmp / SAMPLES_FILE, arrays, attrs)
         write_dome(tmp / DOME_FILE, vol)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import sys
 
+from nbv import design
 from nbv.checkpoint import model_seed
 from nbv.config import load_params
 from nbv.inputs import open_split
@@ -43,11 +44,12 @@ def main(argv=None) -> None:
     if cfg.num_threads:
         torch.set_num_threads(cfg.num_threads)
     with exit_on(ValueError, OSError):  # ConfigError, WeightsError, shard errors included
-        train = open_split(args.dataset, "train", args.model, params.base.depth_max_m)
-        val = open_split(args.dataset, "val", args.model, params.base.depth_max_m)
+        settings = design.data_settings(params.samples)
+        train, val = (open_split(args.dataset, split, args.model, params.base.depth_max_m,
+                                 settings, cfg.partition) for split in ("train", "val"))
         with atomic_dir(args.out) as tmp:
             seed = model_seed(params.base.seed, args.model)
-            m = train_model(args.model, train, val, cfg, tmp, seed)
+            m = train_model(args.model, train, val, cfg, tmp, seed, data_settings=settings)
     print(f"{args.model}: best epoch {m['best_epoch']}/{m['epochs']}, val acc {m['val_acc']:.3f} "
           f"({m['n_train']} train / {m['n_val']} val samples, {m['device']}, "
           f"{m['train_samples_per_s']:.0f} samples/s, {m['seconds']:.0f} s) -> {args.out}")

@@ -11,7 +11,7 @@ from .importgraph import closure, cycles, graph, runs_code, stage_entry
 
 # docs/architecture.md: a module may import modules of its own layer or below.
 LAYERS = {
-    0: ["nbv", "nbv.camera", "nbv.names", "nbv.io", "nbv.runner"],
+    0: ["nbv", "nbv.camera", "nbv.names", "nbv.io", "nbv.runner", "nbv.design"],
     1: ["nbv.config_data", "nbv.config"],
     2: ["nbv.views", "nbv.scenefile", "nbv.scenes", "nbv.procedural", "nbv.render"],
     3: ["nbv.volume", "nbv.utility", "nbv.oracle", "nbv.room_volume"],
@@ -26,7 +26,7 @@ LAYERS = {
         "stages.compare"],
 }
 LAYER_OF = {m: k for k, ms in LAYERS.items() for m in ms}
-LEAVES = ["nbv.camera", "nbv.names", "nbv.io", "nbv.runner"]
+LEAVES = ["nbv.camera", "nbv.names", "nbv.io", "nbv.runner", "nbv.design"]
 
 
 @pytest.fixture(scope="module")
