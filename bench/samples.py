@@ -36,6 +36,7 @@ from nbv.render import render_views  # noqa: E402
 from nbv.room_volume import room_volume  # noqa: E402
 from nbv.samples import build_room_samples, reference_sample  # noqa: E402
 from nbv.scenes import build_scene  # noqa: E402
+from nbv.utility import MapGeometry  # noqa: E402
 from nbv.views import make_view_graph  # noqa: E402
 
 
@@ -83,8 +84,9 @@ def main() -> None:
         v = int(arrays["view"][s])
         hist = [int(x) for x in arrays["history"][s] if x >= 0]
         umap, gains = reference_sample(frames.depth_m, g.T_world_cam, frames.camera, vol.grid,
-                                       vol.sphere_free, g.move, g.move2, v, hist,
-                                       base.depth_max_m, cfg.pixel_stride)
+                                       vol.sphere_free, g.move, v, hist, base.depth_max_m,
+                                       cfg.pixel_stride, cfg.lookahead,
+                                       MapGeometry.of(cfg.map_fov_deg, cfg.map_step_deg))
         valid = gains >= 0
         best = gains[valid].max()
         same_label += int(np.flatnonzero(valid & (gains == best))[0] == arrays["label"][s])

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
+from . import design
 from .camera import Camera
 from .frames import FRAMES_FILE, read_frames
-from . import design
 from .room_volume import DOME_FILE, read_dome, room_volume
 from .samplefile import SAMPLES_FILE, SamplesError, read_samples
 from .samples import view_inputs

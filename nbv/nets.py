@@ -159,10 +159,11 @@ def make_model(model: str, weights_path=None, feature_input_size: int = INPUT_SI
     """A freshly initialised network for ``model`` (any name in MODEL_INPUTS).
 
     CNN models need nothing else (``input_size``: the side of their inputs; the MLP
-    models resize any input to ``feature_input_size``). MLP models need the ImageNet ResNet-101 weights file
-    ``weights_path``: None raises ``nbv.resnet.MissingWeights`` (the model is skipped),
-    a missing or bad file ``nbv.resnet.WeightsError``. Initialisation draws from torch's
-    default generator: seed it (scoped, ``torch.random.fork_rng``) for reproducibility.
+    models resize any input to ``feature_input_size``). MLP models need the ImageNet
+    ResNet-101 weights file ``weights_path``: None raises ``nbv.resnet.MissingWeights``
+    (the model is skipped), a missing or bad file ``nbv.resnet.WeightsError``.
+    Initialisation draws from torch's default generator: seed it (scoped,
+    ``torch.random.fork_rng``) for reproducibility.
     """
     if model in CNN_MODELS:
         return ExHistCNN(net_config(model, input_size))

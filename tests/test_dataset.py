@@ -334,7 +334,8 @@ def test_stage_writes_dataset_and_manifest(tmp_path, monkeypatch, built):
     samples = built[0]
     cfg = params_section("dataset", train_rooms=list(ROOMS), shard_size=200)
     params = SimpleNamespace(dataset=cfg, base=SimpleNamespace(seed=2020, depth_max_m=5.5),
-                             explore=SimpleNamespace(rooms=("room_x",)))
+                             explore=SimpleNamespace(rooms=("room_x",)),
+                             samples=params_section("samples"))
     monkeypatch.setattr("stages.dataset.load_params", lambda path: params)
     stage.main(["--samples", str(samples), "--out", str(tmp_path / "ds"),
                 "--manifest", str(tmp_path / "metrics" / "dataset.json")])

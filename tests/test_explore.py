@@ -33,7 +33,7 @@ from nbv.strategies import (
     lookahead,
     pixel_rays_unit,
 )
-from nbv.utility import utility_map, utility_map_reference
+from nbv.utility import DEFAULT_MAP, INPUT_SIZE, utility_map, utility_map_reference
 from nbv.views import ViewGraph, make_view_graph
 from nbv.volume import coverage, make_grid, sphere_free_voxels
 
@@ -89,8 +89,9 @@ def fx(params, small_camera):
     obs = observe_room(grid, depth, g.T_world_cam, small_camera, 5.5, 1, sphere)
     room = make_room("room_002", depth, g, small_camera, obs, 5.5, scene.centre_m)
     ctx = RoomContext(room="room_002", obs=obs, T_world_cam=g.T_world_cam,
-                      neighbours=g.neighbours, move=g.move, move2=g.move2, levels=LEVELS,
-                      max_combinations=10, seed=SEED, depth_max_m=5.5, tie_break="first")
+                      neighbours=g.neighbours, move=g.move, levels=LEVELS,
+                      max_combinations=10, seed=SEED, depth_max_m=5.5, tie_break="first",
+                      geometry=DEFAULT_MAP, lookahead=2, input_size=INPUT_SIZE)
     return dict(room=room, depth=depth, ctx=ctx, graph=g)
 
 
@@ -154,8 +155,9 @@ def test_lookahead_repeats_the_move_in_the_new_view(fx):
     g = fx["graph"]
     for v in range(0, g.n_views, 7):
         for m in range(4):
-            assert lookahead(g, v, m, 2) == lookahead_frames(g.move, g.move2, v, m)
             j1 = g.move[v, m]
+            # K = 2, the default label: the one- and two-step moves of the view graph
+            assert lookahead(g, v, m, 2) == lookahead_frames(g.move, v, m, 2) == [j1, g.move2[v, m]]
             assert lookahead(g, v, m, 1) == [j1]
             assert lookahead(g, v, m, 3) == [j1, g.move[j1, m], g.move[g.move[j1, m], m]]
 
@@ -259,7 +261,7 @@ def test_learned_strategies_see_the_datasets_inputs(fx, models_dir, tmp_path):
 
     room = fx["room"]
     out = process_views(fx["ctx"], [41, 48])
-    out.update(view_inputs(fx["depth"], room.camera))
+    out.update(view_inputs(fx["depth"], room.camera, INPUT_SIZE, DEFAULT_MAP))
     write_samples(tmp_path / "samples.h5", out, {"room": "room_002", "n_views": 642})
     back, _ = read_samples(tmp_path / "samples.h5")
     n = len(back["view"])
@@ -371,7 +373,9 @@ def test_stage_end_to_end(tmp_path, params, small_camera):
     import yaml
 
     from nbv.frames import FRAMES_FILE, read_frames, write_frames
+    from nbv import design
     from nbv.room_volume import DOME_FILE, room_volume, write_dome
+    from nbv.samplefile import SAMPLES_FILE, schema, write_samples
     from nbv.scenes import write_scene
     from stages.explore import main
 
@@ -385,6 +389,11 @@ def test_stage_end_to_end(tmp_path, params, small_camera):
     frames = read_frames(tmp_path / "renders" / room / FRAMES_FILE)
     write_dome(tmp_path / "samples" / room / DOME_FILE,
                room_volume(frames, scene.bounds_m, params.base, params.samples))
+    # the stage checks the room's samples file's design settings (no sample is read)
+    write_samples(tmp_path / "samples" / room / SAMPLES_FILE,
+                  {k: np.zeros((0, *shape), dtype) for k, (dtype, shape) in
+                   schema(design.data_settings(params.samples)).items()},
+                  {"room": room, "n_views": g.n_views})
     raw = yaml.safe_load((Path(__file__).resolve().parents[1] / "params.yaml").read_text())
     raw["explore"].update(rooms=[room], starts=[32, 45], steps=12, early_step=5,
                           strategies=["Random", "BaseGain", "OracleDepth2", "CNN2D"])

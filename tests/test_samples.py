@@ -11,7 +11,7 @@ from nbv.render import render_views
 from nbv.room_volume import observe_room
 from nbv.samples import RoomContext, process_views, reference_sample, room_samples, view_combinations
 from nbv.scenes import build_scene
-from nbv.utility import scaled_depth_box
+from nbv.utility import DEFAULT_MAP, INPUT_SIZE, scaled_depth_box
 from nbv.views import make_view_graph
 from nbv.volume import make_grid, sphere_free_voxels
 
@@ -67,8 +67,9 @@ def room(params, small_camera):
     sphere = sphere_free_voxels(grid, scene.centre_m, 0.2, 0.05)
     obs = observe_room(grid, depth, g.T_world_cam, small_camera, 5.5, 1, sphere)
     ctx = RoomContext(room="room_002", obs=obs, T_world_cam=g.T_world_cam,
-                      neighbours=g.neighbours, move=g.move, move2=g.move2, levels=LEVELS,
-                      max_combinations=10, seed=2020, depth_max_m=5.5, tie_break="first")
+                      neighbours=g.neighbours, move=g.move, levels=LEVELS,
+                      max_combinations=10, seed=2020, depth_max_m=5.5, tie_break="first",
+                      geometry=DEFAULT_MAP, lookahead=2, input_size=INPUT_SIZE)
     return dict(graph=g, depth=depth, grid=grid, sphere=sphere, obs=obs, ctx=ctx)
 
 
@@ -82,7 +83,7 @@ def test_fast_path_equals_straightforward_path(room, small_camera):
         hist = [int(x) for x in out["history"][s] if x >= 0]
         assert set(hist) <= set(g.neighbours_of(v).tolist())
         umap, gains = reference_sample(room["depth"], g.T_world_cam, small_camera, room["grid"],
-                                       room["sphere"], g.move, g.move2, v, hist, 5.5, 1)
+                                       room["sphere"], g.move, v, hist, 5.5, 1, 2, DEFAULT_MAP)
         np.testing.assert_array_equal(out["utility_map"][s], umap)
         np.testing.assert_array_equal(out["gains"][s], gains)
         label, n_tied, all_zero = label_from_gains(gains)
@@ -183,14 +184,14 @@ def test_fast_path_at_the_default_pixel_stride(staged, flagged, small_camera):
         v = int(a["view"][s])
         hist = [int(x) for x in a["history"][s] if x >= 0]
         umap, gains = reference_sample(staged["depth"], g.T_world_cam, small_camera, grid,
-                                       sphere, g.move, g.move2, v, hist, 5.5, 2)
+                                       sphere, g.move, v, hist, 5.5, 2, 2, DEFAULT_MAP)
         np.testing.assert_array_equal(a["utility_map"][s], umap)
         np.testing.assert_array_equal(a["gains"][s], gains)
     # stride 2 is not stride 1: the test can tell them apart
     s = int(np.flatnonzero(a["gains"].max(axis=1) > 100)[0])
     hist = [int(x) for x in a["history"][s] if x >= 0]
     _, g1 = reference_sample(staged["depth"], g.T_world_cam, small_camera, grid, sphere,
-                             g.move, g.move2, int(a["view"][s]), hist, 5.5, 1)
+                             g.move, int(a["view"][s]), hist, 5.5, 1, 2, DEFAULT_MAP)
     assert not np.array_equal(g1, a["gains"][s])
 
 

@@ -25,12 +25,14 @@ from nbv.inputs import ArrayData, find_shards
 from nbv.resnet import resnet101
 from nbv.train import train_model
 
+from .conftest import params_section
+
 torch.set_num_threads(1)
 
 TRAIN = dict(models=["CNNDepth", "CNN2D", "MLP2D"], epochs=3, batch_size=16,
              batch_size_per_model={}, lr=1e-3, momentum=0.9, device="cpu", num_threads=1,
              max_train_samples=None, max_val_samples=None, mlp_weights_path=None,
-             mlp_input_size=64)
+             mlp_input_size=64, partition="triangles")
 
 
 def config(**changes) -> TrainConfig:
@@ -243,6 +245,7 @@ def fake_params(**train_changes):
 
     return types.SimpleNamespace(
         base=types.SimpleNamespace(seed=2020, depth_max_m=5.5),
+        samples=params_section("samples"),
         train=config(**train_changes),
         evaluate=EvaluateConfig(batch_size=32, device="cpu", num_threads=1,
                                 max_test_samples=None, unseen_rooms=None))
@@ -250,7 +253,7 @@ def fake_params(**train_changes):
 
 def patch_stage(monkeypatch, module, params, seed=0):
     monkeypatch.setattr(module, "load_params", lambda path: params)
-    monkeypatch.setattr(module, "open_split", lambda dataset, split, model, depth_max_m:
+    monkeypatch.setattr(module, "open_split", lambda dataset, split, model, depth_max_m, *_:
                         quadrant_data(24, 1 if model == "CNNDepth" else 2,
                                       seed + ("train", "val", "test").index(split)))
 
