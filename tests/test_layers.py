@@ -20,7 +20,7 @@ LAYERS = {
     5: ["nbv.nets", "nbv.resnet", "nbv.checkpoint", "nbv.train", "nbv.evaluate"],
     6: ["nbv.explore_room", "nbv.strategies", "nbv.explore", "nbv.explore_report",
         "nbv.compare"],
-    7: ["nbv.cli", "nbv.inspect_cmd", "nbv.viz"],
+    7: ["nbv.cli", "nbv.inspect_cmd", "nbv.viz", "nbv.ablations"],
     8: ["stages", "stages._common", "stages.scenes", "stages.render", "stages.samples",
         "stages.dataset", "stages.train", "stages.evaluate", "stages.explore",
         "stages.compare"],
