@@ -1,13 +1,16 @@
 # make repro : set up .venv and run the pipeline (dvc repro) on the built-in rooms
 # make test  : set up .venv and run the test suite
+# make ablations [JOBS=N] : queue the paper's design ablations as DVC experiments on the
+#              reproduced default run, run them N at a time, write eval/ablations/
 PYTHON ?= python3
+JOBS   ?= 1
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 export NUMBA_THREADING_LAYER := omp
 export PATH := $(CURDIR)/$(BIN):$(PATH)
 
-.PHONY: repro test lint venv system-deps bench clean-venv
+.PHONY: repro test lint venv system-deps bench ablations clean-venv
 
 repro: venv
 	dvc repro
@@ -15,6 +18,9 @@ repro: venv
 test: venv
 	$(BIN)/ruff check --no-cache .
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile
+
+ablations: venv
+	$(BIN)/python scripts/ablations.py --jobs $(JOBS)
 
 lint: venv
 	$(BIN)/ruff check --no-cache .

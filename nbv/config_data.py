@@ -198,16 +198,16 @@ class Samples:
     """Side of the networks' square inputs (the utility map and depth resized to it)."""
 
     def validate(self, key: str) -> None:
+        if not self.map_step_deg > 0:
+            raise ConfigError(f"{key}.map_step_deg: must be > 0, got {self.map_step_deg}")
         for i, (name, fov) in enumerate(zip(("horizontal", "vertical"), self.map_fov_deg)):
             if not 0 < fov < 180:
                 raise ConfigError(f"{key}.map_fov_deg[{i}]: the {name} field of view must be "
                                   f"in (0, 180) degrees, got {fov}")
-            n = fov / self.map_step_deg if self.map_step_deg > 0 else 0.5
+            n = fov / self.map_step_deg
             if abs(n - round(n)) > 1e-6:
                 raise ConfigError(f"{key}.map_fov_deg[{i}]: {fov} is not a whole number of "
                                   f"map_step_deg ({self.map_step_deg})")
-        if not self.map_step_deg > 0:
-            raise ConfigError(f"{key}.map_step_deg: must be > 0, got {self.map_step_deg}")
         if self.lookahead not in (1, 2, 3):
             raise ConfigError(f"{key}.lookahead: must be 1, 2 or 3 (OracleDepth, OracleDepth2, "
                               f"OracleDepth3), got {self.lookahead}")

@@ -25,7 +25,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
+import shutil
 import subprocess
 import sys
 import time
@@ -42,8 +44,14 @@ FORBIDDEN = re.compile(r"^Running stage '((?:scenes_\w+|render)@[^']+)'", re.M)
 RAN = re.compile(r"^Running stage '([^']+)'", re.M)
 
 
+BIN = os.path.dirname(sys.executable)  # the venv's python and dvc run the stages, as in make
+os.environ["PATH"] = f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}"
+os.environ.setdefault("NUMBA_THREADING_LAYER", "omp")
+DVC = shutil.which("dvc") or "dvc"
+
+
 def dvc(*args: str, check: bool = True) -> str:
-    out = subprocess.run(["dvc", *args], capture_output=True, text=True)
+    out = subprocess.run([DVC, *args], capture_output=True, text=True)
     if check and out.returncode != 0:
         sys.exit(f"error: dvc {' '.join(args)} failed:\n{out.stdout}\n{out.stderr}")
     return out.stdout

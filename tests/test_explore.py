@@ -372,8 +372,8 @@ def test_stage_end_to_end(tmp_path, params, small_camera):
     """The explore stage on a held-out procedural room rendered at 80 x 60 pixels."""
     import yaml
 
-    from nbv.frames import FRAMES_FILE, read_frames, write_frames
     from nbv import design
+    from nbv.frames import FRAMES_FILE, read_frames, write_frames
     from nbv.room_volume import DOME_FILE, room_volume, write_dome
     from nbv.samplefile import SAMPLES_FILE, schema, write_samples
     from nbv.scenes import write_scene

@@ -1,5 +1,6 @@
 """Samples: combinations, the fast path against the straightforward one, labels, workers."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -11,7 +12,7 @@ from nbv.render import render_views
 from nbv.room_volume import observe_room
 from nbv.samples import RoomContext, process_views, reference_sample, room_samples, view_combinations
 from nbv.scenes import build_scene
-from nbv.utility import DEFAULT_MAP, INPUT_SIZE, scaled_depth_box
+from nbv.utility import DEFAULT_MAP, INPUT_SIZE, MapGeometry, scaled_depth_box
 from nbv.views import make_view_graph
 from nbv.volume import make_grid, sphere_free_voxels
 
@@ -245,3 +246,68 @@ def test_dask_path_of_frame_observation(room, small_camera):
     for k in ("free", "free_ptr", "occ", "occ_ptr", "sphere_free"):
         np.testing.assert_array_equal(getattr(far, k), getattr(here, k))
     assert here.n_frames == 60 and len(here.occ) > 1000
+
+
+# --------------------------------------------------------------------------- #
+# The design settings (nbv.design): look-ahead, field of view, input size
+# --------------------------------------------------------------------------- #
+VIEWS = [0, 18, 48, 42]  # 10, 6, 7 and 8 neighbours; 18 looks straight up
+
+
+@pytest.fixture(scope="module")
+def default_views(room):
+    return process_views(room["ctx"], VIEWS)
+
+
+def test_lookahead_changes_gains_and_labels_not_maps(room, default_views, small_camera):
+    """K = 1, 2, 3: the maps stay, the gains grow with K (more frames can only occupy
+    more voxels), some labels move; each equals the straightforward path with that K."""
+    out = {2: default_views}
+    for k in (1, 3):
+        out[k] = process_views(dataclasses.replace(room["ctx"], lookahead=k), VIEWS)
+        np.testing.assert_array_equal(out[k]["utility_map"], out[2]["utility_map"])
+    g = {k: out[k]["gains"].astype(np.int64) for k in out}
+    assert (g[1] <= g[2]).all() and (g[2] <= g[3]).all()
+    assert (g[1] < g[2]).any() and (g[2] < g[3]).any()
+    assert (out[1]["label"] != out[2]["label"]).any() and (out[3]["label"] != out[2]["label"]).any()
+    gr = room["graph"]
+    for k in (1, 3):
+        for s in range(0, len(out[k]["view"]), 23):
+            v = int(out[k]["view"][s])
+            hist = [int(x) for x in out[k]["history"][s] if x >= 0]
+            _, gains = reference_sample(room["depth"], gr.T_world_cam, small_camera, room["grid"],
+                                        room["sphere"], gr.move, v, hist, 5.5, 1, k, DEFAULT_MAP)
+            np.testing.assert_array_equal(out[k]["gains"][s], gains)
+
+
+def test_one_step_field_of_view_changes_maps_not_labels(room, default_views, small_camera):
+    """The one-step map (82.8 x 72 degrees) is the two-step map's centre, 80 x 92 rays;
+    the labels do not depend on the map."""
+    one = MapGeometry(82.8, 72.0, 0.9)
+    out = process_views(dataclasses.replace(room["ctx"], geometry=one), VIEWS)
+    assert out["utility_map"].shape == (len(default_views["view"]), 80, 92)
+    assert out["utility"].shape[1:] == (64, 64)
+    for k in ("gains", "label", "n_tied", "history"):
+        np.testing.assert_array_equal(out[k], default_views[k])
+    centre = default_views["utility_map"][:, 15:95, 14:106]
+    assert (out["utility_map"] == centre).mean() > 0.999  # the same rays, to rounding
+    assert not np.array_equal(out["utility"], default_views["utility"])
+    gr = room["graph"]
+    for s in range(0, len(out["view"]), 31):
+        v = int(out["view"][s])
+        hist = [int(x) for x in out["history"][s] if x >= 0]
+        umap, _ = reference_sample(room["depth"], gr.T_world_cam, small_camera, room["grid"],
+                                   room["sphere"], gr.move, v, hist, 5.5, 1, 2, one)
+        np.testing.assert_array_equal(out["utility_map"][s], umap)
+
+
+def test_input_size_changes_the_inputs_only(room, default_views, small_camera):
+    from nbv.samples import view_inputs
+
+    out = process_views(dataclasses.replace(room["ctx"], input_size=32), VIEWS)
+    assert out["utility"].shape[1:] == (32, 32)
+    for k in ("utility_map", "gains", "label"):
+        np.testing.assert_array_equal(out[k], default_views[k])
+    v = view_inputs(room["depth"][:3], small_camera, 32, DEFAULT_MAP)
+    assert v["depth"].shape == v["scaled_depth"].shape == (3, 32, 32)
+    assert v["depth"].max() > 0
