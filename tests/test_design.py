@@ -206,3 +206,16 @@ def test_checkpoint_records_and_refuses_settings(tmp_path):
     raw = torch.load(tmp_path / "plain.pt", weights_only=True)
     assert "design" not in raw and "partition" not in raw["train_config"]
     assert "design" in torch.load(tmp_path / "CNN5D.pt", weights_only=True)
+
+
+def test_basegain_and_learned_strategies_follow_the_partition():
+    from nbv.strategies import build_strategies
+
+    cfg = params_section("explore")
+    for partition, halves in (("triangles", False), ("halves", True)):
+        (base, rec, cnn), skipped = build_strategies(
+            ["BaseGain", "BaseGainRec", "CNN5D"], cfg, None, networks={"CNN5D": object()},
+            partition=partition)
+        assert (base.name, base.halves, rec.name, rec.halves) == ("BaseGain", halves,
+                                                                  "BaseGainRec", True)
+        assert cnn.partition == partition and skipped == {}

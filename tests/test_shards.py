@@ -10,7 +10,16 @@ import torch
 from nbv.inputs import ShardDataset, n_channels
 from nbv.inspect_cmd import main as inspect_main
 from nbv.names import MODEL_INPUTS
-from nbv.shards import ATTRS, SCHEMA, SHARD_SCHEMA, ShardError, check_shard, read_shard, write_shard
+from nbv.shards import (
+    ATTRS,
+    DESIGN_ATTRS,
+    SCHEMA,
+    SHARD_SCHEMA,
+    ShardError,
+    check_shard,
+    read_shard,
+    write_shard,
+)
 from nbv.utility import triangle_masks
 
 from .conftest import ROOT
@@ -280,7 +289,7 @@ def test_docs_cover_every_key_and_attribute(shard):
         assert norm(shape) == norm(f"({', '.join(['N', *map(str, fld.shape)])})"), (k, shape)
         assert dtype == np.dtype(fld.dtype).name, (k, dtype)
         assert unit == fld.unit, (k, unit)
-    for a in attrs:  # every attribute the writer emits
+    for a in [*attrs, *DESIGN_ATTRS]:  # every attribute the writer emits, or may
         assert a in rows, f"attribute {a} not documented in {DOC}"
     assert SHARD_SCHEMA in DOC.read_text()
 

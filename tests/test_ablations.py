@@ -1,0 +1,191 @@
+"""The design choices as parameters, end to end on the tiny pipeline (tests/tiny_project.py):
+the defaults give main's bytes, each parameter reruns exactly the stages that read it,
+the ablation recipe (scripts/ablations.py) runs queued experiments that never render
+again, and ``dvc exp run -S`` is listed by ``dvc exp show`` with its metrics."""
+
+from __future__ import annotations
+
+import json
+import re
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+from nbv.samplefile import read_samples
+
+from . import tiny_project
+from .tiny_project import run
+
+pytestmark = pytest.mark.slow
+
+SAMPLES_READERS = ["dataset", "evaluate", "explore", "samples@morse", "samples@room_000",
+                   "train@CNN2D", "train@CNN5D"]
+PARTITION_READERS = ["evaluate", "explore", "train@CNN2D", "train@CNN5D"]
+# key: (a non-default value, the stages whose params list the key)
+CHANGES = {
+    "samples.map_fov_deg": ([82.8, 72.0], SAMPLES_READERS),
+    "samples.map_step_deg": (1.8, SAMPLES_READERS),
+    "samples.lookahead": (3, SAMPLES_READERS),
+    "samples.input_size": (32, SAMPLES_READERS),
+    "train.partition": ("halves", PARTITION_READERS),
+}
+# What the default code of the version before the settings were parameters wrote with
+# these tiny parameters, on this machine (dvc.lock hashes; README "Same inputs, same
+# bytes": byte identity holds on one machine kind, renders differ between CPUs).
+MAIN_HASHES = {("samples@room_000", "data/samples/room_000"): "043a279d4fd2c737cffbadcc747f202b.dir",
+               ("samples@morse", "data/samples/morse"): "11fbd0ed1b1d95c1bb383a6927166bfe.dir",
+               ("dataset", "data/dataset"): "b3948afdb57aa8df58829cdfdbe5c63d.dir",
+               ("dataset", "metrics/dataset.json"): "4d614925c96356c1440b17dd3e9ee917"}
+RAN = re.compile(r"^Running stage '([^']+)'", re.M)
+RECIPE = ["fov-one-step", "lookahead-3", "partition-halves"]  # lookahead-1: as lookahead-3
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """The tiny project, reproduced at the defaults and committed."""
+    work = tiny_project.make(tmp_path_factory.mktemp("ablations") / "project")
+    tiny_project.repro(work)
+    return work
+
+
+def _lock_outs(work) -> dict:
+    lock = yaml.safe_load((work / "dvc.lock").read_text())["stages"]
+    return {(stage, o["path"]): o["md5"] for stage, v in lock.items() for o in v.get("outs", [])}
+
+
+def _set(work, key: str, value) -> None:
+    raw = yaml.safe_load((work / "params.yaml").read_text())
+    section, name = key.split(".")
+    raw[section][name] = value
+    (work / "params.yaml").write_text(yaml.safe_dump(raw, sort_keys=False))
+
+
+def test_defaults_write_the_bytes_of_before(tiny):
+    outs = _lock_outs(tiny)
+    assert {k: outs[k] for k in MAIN_HASHES} == MAIN_HASHES
+    _, attrs = read_samples(tiny / "data" / "samples" / "room_000" / "samples.h5", [])
+    assert not {"map_fov_deg", "map_step_deg", "lookahead", "input_size"} & set(attrs)
+
+
+@pytest.mark.parametrize("key", list(CHANGES))
+def test_each_design_param_marks_exactly_its_readers(tiny, key):
+    """``dvc status`` after the change lists exactly the stages whose params name the key
+    (never scenes or render), and a reader run on the files of the defaults refuses
+    them, naming the key."""
+    value, readers = CHANGES[key]
+    original = (tiny / "params.yaml").read_text()
+    try:
+        _set(tiny, key, value)
+        assert sorted(json.loads(run(["dvc", "status", "--json"], tiny).stdout)) == readers
+        if key.startswith("samples."):
+            cmd = ["-m", "stages.dataset", "--samples", "data/samples", "--out", "stale",
+                   "--manifest", "stale.json"]
+        else:  # the trained CNN5D read its inputs with the other partition
+            cmd = ["-m", "stages.evaluate", "--models-dir", "models", "--dataset",
+                   "data/dataset", "--samples", "data/samples", "--out", "stale"]
+        out = run([sys.executable, *cmd], tiny, check=False)
+        assert out.returncode == 1 and f"{key}: " in out.stderr, out.stderr[-2000:]
+        assert "in the file" in out.stderr and not (tiny / "stale").exists()
+    finally:
+        (tiny / "params.yaml").write_text(original)
+    assert json.loads(run(["dvc", "status", "--json"], tiny).stdout or "{}") == {}
+
+
+@pytest.fixture(scope="module")
+def recipe(tiny):
+    """scripts/ablations.py on three of the ablations, two experiments at a time:
+    (its stdout, runs.json, dvc exp show --json)."""
+    out = run([sys.executable, "scripts/ablations.py", "--only", *RECIPE, "--jobs", "2",
+               "--poll", "2", "--out", "eval/ablations"], tiny).stdout
+    runs = json.loads((tiny / "eval" / "ablations" / "runs.json").read_text())
+    show = json.loads(run(["dvc", "exp", "show", "--json"], tiny).stdout)
+    return out, runs, show
+
+
+def _experiments(show) -> dict:
+    return {r["name"]: r["data"] for rev in show for e in rev.get("experiments") or []
+            for r in e["revs"]}
+
+
+def test_recipe_reruns_exactly_the_readers_never_render(recipe):
+    _, runs, _ = recipe
+    after_samples = sorted(["compare", *SAMPLES_READERS[:5], "train@CNN5D"])
+    want = {"fov-one-step": after_samples, "lookahead-3": after_samples,
+            "partition-halves": ["compare", "evaluate", "explore", "train@CNN5D"]}
+    assert {n: r["ran"] for n, r in runs["experiments"].items()} == want
+    assert all(r["seconds"] > 0 for r in runs["experiments"].values()) and runs["queue_s"] > 0
+
+
+def test_recipe_changes_maps_and_labels_where_it_should(tiny, recipe):
+    """Against the default: every experiment keeps the scenes and renders; the field of
+    view changes the samples (maps) but not the labels; K changes the labels; the
+    partition changes neither samples nor dataset, only CNN5D."""
+    _, _, show = recipe
+    exps, default = _experiments(show), _lock_outs(tiny)
+
+    def out(name, path):
+        return exps[name]["outs"][path]["hash"]
+
+    def counts(name):
+        return exps[name]["metrics"]["metrics/dataset.json"]["data"]["gathered"]
+
+    base_counts = json.loads((tiny / "metrics" / "dataset.json").read_text())["gathered"]
+    for name in RECIPE:
+        for room in ("room_000", "morse"):
+            for stage, path in ((f"render@{room}", f"data/renders/{room}"),
+                                (f"scenes_mesh@{room}", f"data/scenes/{room}"),
+                                (f"scenes_procedural@{room}", f"data/scenes/{room}")):
+                if (stage, path) in default:
+                    assert out(name, path) == default[(stage, path)], (name, path)
+    samples = ("samples@room_000", "data/samples/room_000")
+    assert out("fov-one-step", samples[1]) != default[samples]
+    assert counts("fov-one-step") == base_counts          # labels do not depend on the map
+    assert out("lookahead-3", samples[1]) != default[samples]
+    assert counts("lookahead-3") != base_counts           # K moves labels
+    assert out("partition-halves", samples[1]) == default[samples]
+    assert out("partition-halves", "data/dataset") == default[("dataset", "data/dataset")]
+    assert out("partition-halves", "models/CNN5D") != default[("train@CNN5D", "models/CNN5D")]
+
+
+def test_recipe_writes_the_table_and_figure_from_exp_show(tiny, recipe):
+    stdout, _, show = recipe
+    exps = _experiments(show)
+    for name in RECIPE:
+        cls = exps[name]["metrics"]["eval/classification/metrics.json"]["data"]
+        exp = exps[name]["metrics"]["eval/exploration/metrics.json"]["data"]
+        assert 0 <= cls["test"]["CNN5D"]["f1"] <= 1 and "CNN2D" not in cls["test"]
+        assert set(exp["strategies"]) == {"BaseGain", "CNN5D"}
+    table = (tiny / "eval" / "ablations" / "table.md").read_text()
+    rows = [line.split("|")[1].strip() for line in table.splitlines()
+            if line.startswith("| ") and "final coverage" not in line]
+    assert rows[:4] == ["default", *RECIPE]
+    assert "`map_fov_deg: [82.8, 72.0]`" in table and "`partition: halves`" in table
+    assert "| OracleDepth3 |" in table and "Triangles better than halves" in table
+    assert (tiny / "eval" / "ablations" / "ablations.png").read_bytes()[:4] == b"\x89PNG"
+    assert json.loads(stdout.strip().splitlines()[-1])["queue_s"] > 0
+
+
+def test_exp_run_set_param_is_listed_with_its_metrics(tiny, recipe):
+    """``dvc exp run -S`` in the workspace with the map step and input size changed:
+    the stages after render run, the maps and inputs take the new shapes, the labels
+    stay, and ``dvc exp show`` lists the experiment with its metrics."""
+    path = tiny / "data" / "samples" / "room_000" / "samples.h5"
+    before, _ = read_samples(path, ["label", "utility_map"])
+    out = run(["dvc", "exp", "run", "-n", "step-size", "-S", "samples.map_step_deg=1.8",
+               "-S", "samples.input_size=32", "-S", "train.models=[CNN5D]",
+               "-S", "explore.strategies=[BaseGain,CNN5D]"], tiny).stdout
+    assert sorted(RAN.findall(out)) == sorted(["compare", *SAMPLES_READERS[:5], "train@CNN5D"])
+    after, attrs = read_samples(path, ["label", "utility_map", "utility", "depth"])
+    assert after["utility_map"].shape[1:] == (55, 60) and after["utility"].shape[1:] == (32, 32)
+    assert after["depth"].shape[1:] == (32, 32)
+    assert float(attrs["map_step_deg"]) == 1.8 and int(attrs["input_size"]) == 32
+    np.testing.assert_array_equal(after["label"], before["label"])
+    assert not np.array_equal(after["utility_map"].mean(axis=(1, 2)),
+                              before["utility_map"].mean(axis=(1, 2)))
+    exp = _experiments(json.loads(run(["dvc", "exp", "show", "--json"], tiny).stdout))
+    m = exp["step-size"]["metrics"]
+    assert 0 <= m["eval/classification/metrics.json"]["data"]["test"]["CNN5D"]["f1"] <= 1
+    assert 0 < m["eval/exploration/metrics.json"]["data"]["strategies"]["CNN5D"]["final_mean"] <= 1
+    assert set(exp) >= {"step-size", *RECIPE}
