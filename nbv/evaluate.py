@@ -202,9 +202,11 @@ class _ModelView:
 # --------------------------------------------------------------------------- #
 # Reports
 # --------------------------------------------------------------------------- #
-def confusion_png(cm: np.ndarray, path: str | Path, title: str) -> Path:
+def confusion_png(cm: np.ndarray, path: str | Path, title: str,
+                  truth: str = "OracleDepth2") -> Path:
     """PNG of a 4 x 4 confusion matrix: colour = fraction of the true class (row),
-    text = count and fraction. Written atomically."""
+    text = count and fraction; ``truth`` names the labels (OracleDepthK of
+    ``samples.lookahead``). Written atomically."""
     plt = pyplot()
 
     cm = np.asarray(cm)
@@ -218,7 +220,7 @@ def confusion_png(cm: np.ndarray, path: str | Path, title: str) -> Path:
     ax.set_xticks(range(4), DIRECTIONS)
     ax.set_yticks(range(4), DIRECTIONS)
     ax.set_xlabel("predicted")
-    ax.set_ylabel("true (OracleDepth2)")
+    ax.set_ylabel(f"true ({truth})")
     ax.set_title(title, fontsize=9)
     fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04, label="fraction of true class")
     fig.tight_layout()

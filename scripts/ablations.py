@@ -70,28 +70,42 @@ def queue_tasks() -> list[tuple[str, str, str]]:
 def run_queue(tasks: dict[str, str], jobs: int, poll_s: float) -> tuple[float, dict[str, float]]:
     """``dvc queue start -j jobs``; wait until none of ``tasks`` ({task id: name}) is
     queued or running. Returns (queue seconds, {name: seconds from first seen running
-    to done}) and prints each end."""
+    to first seen done}, to the polling interval and the time ``dvc queue status`` takes)
+    and prints each end. Queue workers that stop while tasks are still queued (DVC's
+    celery workers do, more so with several: treeverse/dvc#10398, #10562) are started
+    again."""
     t0 = time.monotonic()
     dvc("queue", "start", "-j", str(jobs))
-    started, seconds, done = {}, {}, {}
+    started, seconds, done, stalled = {}, {}, {}, 0
     while len(done) < len(tasks):
         time.sleep(poll_s)
+        states = {t: (n, st) for t, n, st in queue_tasks() if t in tasks}
         now = time.monotonic() - t0
-        for task, name, state in queue_tasks():
-            if task not in tasks or task in done:
+        for task, (name, state) in states.items():
+            if task in done:
                 continue
             if state == "Running":
                 started.setdefault(name, now)
             elif state in ("Success", "Failed"):
                 done[task] = state
                 seconds[name] = round(now - started.get(name, now), 1)
-                print(f"{name}: {state} after {seconds[name]:.0f} s", flush=True)
+                print(f"{name}: {state} {now:.0f} s after the queue started "
+                      f"({seconds[name]:.0f} s running)", flush=True)
+        waiting = [n for t, (n, st) in states.items() if st == "Queued"]
+        running = [n for n, st in states.values() if st == "Running"]
+        stalled = stalled + 1 if waiting and not running else 0
+        if stalled >= 2:  # no worker took the queued ones for two polls: start them again
+            print(f"queue workers stopped with {waiting} queued: dvc queue start again",
+                  flush=True)
+            dvc("queue", "start", "-j", str(jobs))
+            stalled = 0
     return round(time.monotonic() - t0, 1), seconds
 
 
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--jobs", type=int, default=1, help="experiments run at a time (memory!)")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="experiments run at a time (memory; DVC's queue is steadiest at 1)")
     p.add_argument("--out", default="eval/ablations", help="folder of the report")
     p.add_argument("--model", default=MODEL, help="the model every ablation retrains")
     p.add_argument("--only", nargs="+", choices=list(ABLATIONS), help="these ablations only")

@@ -72,6 +72,8 @@ def main(argv=None) -> None:
     tcfg, cfg, seed = params.train, params.evaluate, params.base.seed
     rooms = params.unseen_rooms
     settings = design.data_settings(params.samples)
+    k = settings["lookahead"]
+    truth = "OracleDepth" if k == 1 else f"OracleDepth{k}"  # the labels' strategy
     import torch
 
     if cfg.num_threads:
@@ -122,10 +124,12 @@ def main(argv=None) -> None:
         for m, r in results.items():
             if not r.get("skipped"):
                 confusion_png(r["confusion"], tmp / "confusion" / f"{m}.png",
-                              f"{m}: test accuracy {r['accuracy']:.3f} (n = {r['n_test']})")
+                              f"{m}: test accuracy {r['accuracy']:.3f} (n = {r['n_test']})",
+                              truth)
         for m, r in unseen_results.items():
             confusion_png(r["confusion"], tmp / "confusion" / f"{m}_unseen.png",
-                          f"{m}: unseen rooms accuracy {r['accuracy']:.3f} (n = {r['n_test']})")
+                          f"{m}: unseen rooms accuracy {r['accuracy']:.3f} (n = {r['n_test']})",
+                          truth)
         text = ["# Direction classification (the paper's Table 1)", "",
                 "Ours: the `dataset`, `train` and `evaluate` sections of params.yaml; the "
                 "paper: 33 rooms, 100k samples per class, up to 200 epochs. Chance is 0.25.",

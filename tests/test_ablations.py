@@ -95,9 +95,10 @@ def test_each_design_param_marks_exactly_its_readers(tiny, key):
 
 @pytest.fixture(scope="module")
 def recipe(tiny):
-    """scripts/ablations.py on three of the ablations, two experiments at a time:
-    (its stdout, runs.json, dvc exp show --json)."""
-    out = run([sys.executable, "scripts/ablations.py", "--only", *RECIPE, "--jobs", "2",
+    """scripts/ablations.py on three of the ablations, one experiment at a time (DVC's
+    queue is steadiest so, and two busy cores gain nothing from more): (its stdout,
+    runs.json, dvc exp show --json)."""
+    out = run([sys.executable, "scripts/ablations.py", "--only", *RECIPE, "--jobs", "1",
                "--poll", "2", "--out", "eval/ablations"], tiny).stdout
     runs = json.loads((tiny / "eval" / "ablations" / "runs.json").read_text())
     show = json.loads(run(["dvc", "exp", "show", "--json"], tiny).stdout)
