@@ -148,6 +148,10 @@ def test_recipe_changes_maps_and_labels_where_it_should(tiny, recipe):
     assert out("partition-halves", samples[1]) == default[samples]
     assert out("partition-halves", "data/dataset") == default[("dataset", "data/dataset")]
     assert out("partition-halves", "models/CNN5D") != default[("train@CNN5D", "models/CNN5D")]
+    # BaseGain on halves explores as the default run's BaseGainRec, run for run
+    strat = json.loads((tiny / "eval" / "exploration" / "metrics.json").read_text())["strategies"]
+    halves = exps["partition-halves"]["metrics"]["eval/exploration/metrics.json"]["data"]
+    assert halves["strategies"]["BaseGain"] == strat["BaseGainRec"] != strat["BaseGain"]
 
 
 def test_recipe_writes_the_table_and_figure_from_exp_show(tiny, recipe):
