@@ -280,6 +280,7 @@ stages:
       - samples.pixel_stride
       - samples.free_margin_m
       - samples.max_grid_voxels
+      - samples.tie_break
       - samples.map_fov_deg
       - samples.map_step_deg
       - samples.lookahead
@@ -289,6 +290,7 @@ stages:
       - explore
     outs:
       - eval/exploration/coverage.csv
+      - eval/exploration/decisions.csv
       - eval/exploration/curves.vl.json:
           cache: false
       - eval/exploration/timing.md:
