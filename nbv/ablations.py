@@ -155,23 +155,29 @@ def findings(rep: dict) -> list[str]:
     rows = {r["name"]: r for r in rep["rows"]}
     d, out = rows["default"], []
 
-    def cmp(other: str, what: str, metric: str = "model_auc") -> None:
+    def cmp(other: str, what: str, who: str, metric: str) -> None:
         o = rows.get(other)
         if o is None or d.get(metric) is None or o.get(metric) is None:
             return
-        verdict = "holds" if d[metric] > o[metric] else "does not hold"
-        out.append(f"{what}: {rep['model']} AUC {d[metric]:.3f} (default) against "
-                   f"{o[metric]:.3f} ({other}): {verdict}.")
+        out.append(f"{what} ({who}): AUC {d[metric]:.3f} (default) against "
+                   f"{o[metric]:.3f} ({other}): {_verdict(d[metric], o[metric])}.")
 
-    cmp("fov-one-step", "Two-step field of view better than one-step")
-    cmp("partition-halves", "Triangles better than halves")
+    cmp("fov-one-step", "Two-step field of view better than one-step", rep["model"], "model_auc")
+    cmp("fov-one-step", "Two-step field of view better than one-step", "BaseGain",
+        "basegain_auc")
+    cmp("partition-halves", "Triangles better than halves", rep["model"], "model_auc")
     ref = rep["reference"]
     if "BaseGain" in ref and "BaseGainRec" in ref:
         b, r = ref["BaseGain"]["auc"], ref["BaseGainRec"]["auc"]
-        out.append(f"Triangles better than halves (hand-crafted, the default run): BaseGain "
-                   f"AUC {b:.3f} against BaseGainRec {r:.3f}: "
-                   f"{'holds' if b > r else 'does not hold'}.")
+        out.append(f"Triangles better than halves (BaseGain against BaseGainRec, the default "
+                   f"run): AUC {b:.3f} against {r:.3f}: {_verdict(b, r)}.")
     return out
+
+
+def _verdict(ours: float, other: float) -> str:
+    if round(ours, 3) == round(other, 3):
+        return "no difference (does not hold)"
+    return "holds" if ours > other else "does not hold"
 
 
 def _fmt(x, digits: int = 3) -> str:

@@ -57,6 +57,15 @@ def dvc(*args: str, check: bool = True) -> str:
     return out.stdout
 
 
+def start_workers(jobs: int) -> None:
+    """``dvc queue start -j jobs``. Its workers outlive it and inherit its output: no
+    pipe to them, or reading it would wait for the whole queue."""
+    out = subprocess.run([DVC, "queue", "start", "-j", str(jobs)], stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
+    if out.returncode != 0:
+        sys.exit(f"error: dvc queue start -j {jobs} failed (exit {out.returncode})")
+
+
 def queue_tasks() -> list[tuple[str, str, str]]:
     """(task id, experiment name, status) of every line of ``dvc queue status``."""
     out = []
@@ -75,7 +84,7 @@ def run_queue(tasks: dict[str, str], jobs: int, poll_s: float) -> tuple[float, d
     celery workers do, more so with several: treeverse/dvc#10398, #10562) are started
     again."""
     t0 = time.monotonic()
-    dvc("queue", "start", "-j", str(jobs))
+    start_workers(jobs)
     started, seconds, done, stalled = {}, {}, {}, 0
     while len(done) < len(tasks):
         time.sleep(poll_s)
@@ -97,7 +106,7 @@ def run_queue(tasks: dict[str, str], jobs: int, poll_s: float) -> tuple[float, d
         if stalled >= 2:  # no worker took the queued ones for two polls: start them again
             print(f"queue workers stopped with {waiting} queued: dvc queue start again",
                   flush=True)
-            dvc("queue", "start", "-j", str(jobs))
+            start_workers(jobs)
             stalled = 0
     return round(time.monotonic() - t0, 1), seconds
 

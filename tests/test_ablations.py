@@ -167,7 +167,7 @@ def test_recipe_writes_the_table_and_figure_from_exp_show(tiny, recipe):
             if line.startswith("| ") and "final coverage" not in line]
     assert rows[:4] == ["default", *RECIPE]
     assert "`map_fov_deg: [82.8, 72.0]`" in table and "`partition: halves`" in table
-    assert "| OracleDepth3 |" in table and "Triangles better than halves" in table
+    assert "| OracleDepth3 |" in table and "Triangles better than halves (CNN5D)" in table
     assert (tiny / "eval" / "ablations" / "ablations.png").read_bytes()[:4] == b"\x89PNG"
     assert json.loads(stdout.strip().splitlines()[-1])["queue_s"] > 0
 

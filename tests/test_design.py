@@ -219,3 +219,53 @@ def test_basegain_and_learned_strategies_follow_the_partition():
         assert (base.name, base.halves, rec.name, rec.halves) == ("BaseGain", halves,
                                                                   "BaseGainRec", True)
         assert cnn.partition == partition and skipped == {}
+
+
+# --------------------------------------------------------------------------- #
+# The ablation report from dvc exp show --json (nbv.ablations)
+# --------------------------------------------------------------------------- #
+def _exp_data(f1, final, auc, base_auc, **params):
+    p = {"samples": {"map_fov_deg": [108.0, 99.0], "map_step_deg": 0.9, "lookahead": 2,
+                     "input_size": 64}, "train": {"partition": "triangles"}}
+    for key, value in params.items():
+        section, name = key.split("__")
+        p[section][name] = value
+    strategies = {"CNN5D": {"final_mean": final, "final_std": 0.01, "auc_mean": auc},
+                  "BaseGain": {"final_mean": 0.5, "final_std": 0.02, "auc_mean": base_auc}}
+    return {"params": {"params.yaml": {"data": p}},
+            "metrics": {"eval/classification/metrics.json": {"data": {
+                "test": {"CNN5D": {"f1": f1}}, "unseen": {"models": {"CNN5D": {"f1": f1 - 0.1}}}}},
+                "eval/exploration/metrics.json": {"data": {"strategies": strategies}}}}
+
+
+def test_ablation_report_from_exp_show(tmp_path):
+    from nbv.ablations import ABLATIONS, figure, markdown, queue_command, report
+
+    default = _exp_data(0.6, 0.7, 0.5, 0.4)
+    default["metrics"]["eval/exploration/metrics.json"]["data"]["strategies"].update(
+        BaseGainRec={"final_mean": 0.45, "auc_mean": 0.35})
+    show = [{"rev": "workspace", "name": None, "data": default, "experiments": None},
+            {"rev": "abc", "name": "main", "data": default, "experiments": [
+                {"name": "partition-halves", "revs": [{"rev": "e2", "name": "partition-halves",
+                 "data": _exp_data(0.55, 0.65, 0.45, 0.35, train__partition="halves")}]},
+                {"name": "fov-one-step", "revs": [{"rev": "e1", "name": "fov-one-step",
+                 "data": _exp_data(0.5, 0.6, 0.4, 0.45, samples__map_fov_deg=[82.8, 72.0])}]},
+                {"name": "queued", "revs": [{"rev": "e3", "name": "queued", "data": {}}]}]}]
+    rep = report(show, "CNN5D", list(ABLATIONS))
+    assert [r["name"] for r in rep["rows"]] == ["default", "fov-one-step", "partition-halves"]
+    fov = rep["rows"][1]
+    assert fov["changed"] == {"samples.map_fov_deg": [82.8, 72.0]}
+    assert (fov["test_f1"], fov["unseen_f1"], fov["model_auc"]) == (0.5, 0.4, 0.4)
+    text = markdown(rep, {"fov-one-step": 61.0})
+    assert "| fov-one-step | `map_fov_deg: [82.8, 72.0]` | 0.500 | 0.400 | 0.600 ± 0.010 |" in text
+    assert "| 61 s |" in text and "| BaseGainRec | 0.450 | 0.350 |" in text
+    assert ("Two-step field of view better than one-step (CNN5D): AUC 0.500 (default) "
+            "against 0.400 (fov-one-step): holds.") in text
+    assert "(BaseGain): AUC 0.400 (default) against 0.450 (fov-one-step): does not hold" in text
+    assert figure(rep, tmp_path / "a.png").read_bytes()[:4] == b"\x89PNG"
+    cmd = queue_command("lookahead-3")
+    assert cmd[:6] == ["dvc", "exp", "run", "--queue", "-n", "lookahead-3"]
+    assert {"train.models=[CNN5D]", "explore.strategies=[BaseGain,CNN5D]",
+            "samples.lookahead=3"} == set(cmd[7::2])
+    with pytest.raises(ValueError, match="no default run"):
+        report([{"rev": "workspace", "data": {}}])
