@@ -39,7 +39,9 @@ MAIN_HASHES = {("samples@room_000", "data/samples/room_000"): "043a279d4fd2c737c
                ("dataset", "data/dataset"): "b3948afdb57aa8df58829cdfdbe5c63d.dir",
                ("dataset", "metrics/dataset.json"): "4d614925c96356c1440b17dd3e9ee917"}
 RAN = re.compile(r"^Running stage '([^']+)'", re.M)
-RECIPE = ["fov-one-step", "lookahead-3", "partition-halves"]  # lookahead-1: as lookahead-3
+# Two of the four ablations, one per set of stages (the look-ahead reruns what the field
+# of view does; test_exp_run_set_param_is_listed_with_its_metrics changes it)
+RECIPE = ["fov-one-step", "partition-halves"]
 
 
 @pytest.fixture(scope="module")
@@ -95,7 +97,7 @@ def test_each_design_param_marks_exactly_its_readers(tiny, key):
 
 @pytest.fixture(scope="module")
 def recipe(tiny):
-    """scripts/ablations.py on three of the ablations, one experiment at a time (DVC's
+    """scripts/ablations.py on two of the ablations, one experiment at a time (DVC's
     queue is steadiest so, and two busy cores gain nothing from more): (its stdout,
     runs.json, dvc exp show --json)."""
     out = run([sys.executable, "scripts/ablations.py", "--only", *RECIPE, "--jobs", "1",
@@ -113,7 +115,7 @@ def _experiments(show) -> dict:
 def test_recipe_reruns_exactly_the_readers_never_render(recipe):
     _, runs, _ = recipe
     after_samples = sorted(["compare", *SAMPLES_READERS[:5], "train@CNN5D"])
-    want = {"fov-one-step": after_samples, "lookahead-3": after_samples,
+    want = {"fov-one-step": after_samples,
             "partition-halves": ["compare", "evaluate", "explore", "train@CNN5D"]}
     assert {n: r["ran"] for n, r in runs["experiments"].items()} == want
     assert all(r["seconds"] > 0 for r in runs["experiments"].values()) and runs["queue_s"] > 0
@@ -121,8 +123,8 @@ def test_recipe_reruns_exactly_the_readers_never_render(recipe):
 
 def test_recipe_changes_maps_and_labels_where_it_should(tiny, recipe):
     """Against the default: every experiment keeps the scenes and renders; the field of
-    view changes the samples (maps) but not the labels; K changes the labels; the
-    partition changes neither samples nor dataset, only CNN5D."""
+    view changes the samples (maps) but not the labels; the partition changes neither
+    samples nor dataset, only CNN5D (and BaseGain)."""
     _, _, show = recipe
     exps, default = _experiments(show), _lock_outs(tiny)
 
@@ -143,8 +145,6 @@ def test_recipe_changes_maps_and_labels_where_it_should(tiny, recipe):
     samples = ("samples@room_000", "data/samples/room_000")
     assert out("fov-one-step", samples[1]) != default[samples]
     assert counts("fov-one-step") == base_counts          # labels do not depend on the map
-    assert out("lookahead-3", samples[1]) != default[samples]
-    assert counts("lookahead-3") != base_counts           # K moves labels
     assert out("partition-halves", samples[1]) == default[samples]
     assert out("partition-halves", "data/dataset") == default[("dataset", "data/dataset")]
     assert out("partition-halves", "models/CNN5D") != default[("train@CNN5D", "models/CNN5D")]
@@ -165,7 +165,7 @@ def test_recipe_writes_the_table_and_figure_from_exp_show(tiny, recipe):
     table = (tiny / "eval" / "ablations" / "table.md").read_text()
     rows = [line.split("|")[1].strip() for line in table.splitlines()
             if line.startswith("| ") and "final coverage" not in line]
-    assert rows[:4] == ["default", *RECIPE]
+    assert rows[:3] == ["default", *RECIPE]
     assert "`map_fov_deg: [82.8, 72.0]`" in table and "`partition: halves`" in table
     assert "| OracleDepth3 |" in table and "Triangles better than halves (CNN5D)" in table
     assert (tiny / "eval" / "ablations" / "ablations.png").read_bytes()[:4] == b"\x89PNG"
@@ -173,20 +173,25 @@ def test_recipe_writes_the_table_and_figure_from_exp_show(tiny, recipe):
 
 
 def test_exp_run_set_param_is_listed_with_its_metrics(tiny, recipe):
-    """``dvc exp run -S`` in the workspace with the map step and input size changed:
-    the stages after render run, the maps and inputs take the new shapes, the labels
-    stay, and ``dvc exp show`` lists the experiment with its metrics."""
+    """``dvc exp run -S`` in the workspace with the look-ahead, the map step and the
+    input size changed: the stages after render run, the labels move (K = 3), the maps
+    and inputs take the new shapes, and ``dvc exp show`` lists the experiment with its
+    metrics."""
     path = tiny / "data" / "samples" / "room_000" / "samples.h5"
     before, _ = read_samples(path, ["label", "utility_map"])
-    out = run(["dvc", "exp", "run", "-n", "step-size", "-S", "samples.map_step_deg=1.8",
-               "-S", "samples.input_size=32", "-S", "train.models=[CNN5D]",
-               "-S", "explore.strategies=[BaseGain,CNN5D]"], tiny).stdout
+    base_counts = json.loads((tiny / "metrics" / "dataset.json").read_text())["gathered"]
+    out = run(["dvc", "exp", "run", "-n", "step-size", "-S", "samples.lookahead=3",
+               "-S", "samples.map_step_deg=1.8", "-S", "samples.input_size=32",
+               "-S", "train.models=[CNN5D]", "-S", "explore.strategies=[BaseGain,CNN5D]"],
+              tiny).stdout
     assert sorted(RAN.findall(out)) == sorted(["compare", *SAMPLES_READERS[:5], "train@CNN5D"])
     after, attrs = read_samples(path, ["label", "utility_map", "utility", "depth"])
     assert after["utility_map"].shape[1:] == (55, 60) and after["utility"].shape[1:] == (32, 32)
     assert after["depth"].shape[1:] == (32, 32)
     assert float(attrs["map_step_deg"]) == 1.8 and int(attrs["input_size"]) == 32
-    np.testing.assert_array_equal(after["label"], before["label"])
+    assert int(attrs["lookahead"]) == 3
+    assert (after["label"] != before["label"]).mean() > 0.05   # K moves labels
+    assert json.loads((tiny / "metrics" / "dataset.json").read_text())["gathered"] != base_counts
     assert not np.array_equal(after["utility_map"].mean(axis=(1, 2)),
                               before["utility_map"].mean(axis=(1, 2)))
     exp = _experiments(json.loads(run(["dvc", "exp", "show", "--json"], tiny).stdout))
