@@ -35,8 +35,10 @@ scenes:
     room_003: {seed: 3, shape: auto}
     room_004: {seed: 6, shape: auto}  # seed 4 puts a wall 0.09 mm from a voxel face
     room_005: {seed: 5, shape: auto}
-  mesh_rooms:                # name: {path, up_axis, unit_scale, centre_m (null = automatic)}
-    morse: {path: tests/data/morse_apartment.ply, up_axis: z, unit_scale: 1.0, centre_m: null}
+  mesh_rooms:                # name: {path, up_axis, unit_scale, centre_m (null = automatic),
+                             # winding: auto (decided from the mesh; reversed -> flipped) | keep | flip}
+    morse: {path: tests/data/morse_apartment.ply, up_axis: z, unit_scale: 1.0, centre_m: null,
+            winding: auto}
 
 render:
   backend: open3d            # open3d (Embree ray casting, CPU) | pyrender (OpenGL)
@@ -53,7 +55,6 @@ samples:
   all_zero: flag             # all-zero gains: flag (the dataset drops them) | drop here
   max_grid_voxels: 200000000 # memory bound of the dense grid (about 3 bytes a voxel)
   jobs: 1                    # worker processes per room; 1 = in-process
-  scheduler: null            # Dask scheduler address (tcp://host:8786); null = local
   # The method's design choices (README "Ablations"; nbv/design.py). Files record a setting
   # only where it differs from these values, so at these defaults they are byte for byte
   # the files of the versions before the settings were parameters.
@@ -63,6 +64,13 @@ samples:
   lookahead: 2               # label K: true depth 1..K moves ahead (1, 2, 3 = OracleDepth,
                              # OracleDepth2, OracleDepth3)
   input_size: 64             # side of the networks' inputs (utility map and depth resized)
+
+cluster:                     # where render, samples and explore's runs compute; never
+                             # what: no stage's DVC parameter (README "A Dask cluster")
+  scheduler: null            # Dask scheduler address (tcp://host:8786 | tls://host:8786); null = here
+  tls_ca_file: null          # PEM files of a tls:// scheduler; null = Dask's own config
+  tls_client_cert: null      #   (distributed.comm.tls.ca-file, .client.cert, .client.key)
+  tls_client_key: null
 
 dataset:                     # balanced, split HDF5 shards (docs/dataset-schema.md)
   train_rooms: [room_000, room_001, room_002]  # never an exploration room
