@@ -31,13 +31,14 @@ CHANGES = {
     "samples.input_size": (32, SAMPLES_READERS),
     "train.partition": ("halves", PARTITION_READERS),
 }
-# What the default code of the version before the settings were parameters wrote with
-# these tiny parameters, on this machine (dvc.lock hashes; README "Same inputs, same
-# bytes": byte identity holds on one machine kind, renders differ between CPUs).
-MAIN_HASHES = {("samples@room_000", "data/samples/room_000"): "043a279d4fd2c737cffbadcc747f202b.dir",
-               ("samples@morse", "data/samples/morse"): "11fbd0ed1b1d95c1bb383a6927166bfe.dir",
-               ("dataset", "data/dataset"): "b3948afdb57aa8df58829cdfdbe5c63d.dir",
-               ("dataset", "metrics/dataset.json"): "4d614925c96356c1440b17dd3e9ee917"}
+# What the code of the version before the settings were parameters (main at deecb1b)
+# wrote with these tiny parameters, on this machine (dvc.lock hashes; README "Same
+# inputs, same bytes": byte identity holds on one machine kind, renders differ between
+# CPUs). A later change to the samples section's keys changes them on purpose.
+MAIN_HASHES = {("samples@room_000", "data/samples/room_000"): "143701cfaefe18f4ab32b1027764c4fe.dir",
+               ("samples@morse", "data/samples/morse"): "3ff16fe66f171f956062b8b454a37eff.dir",
+               ("dataset", "data/dataset"): "d7ed53cd657b20dab32691ccc19f9208.dir",
+               ("dataset", "metrics/dataset.json"): "9316a8c0561eb6c99838c6aad74f13bd"}
 RAN = re.compile(r"^Running stage '([^']+)'", re.M)
 # Two of the four ablations, one per set of stages (the look-ahead reruns what the field
 # of view does; test_exp_run_set_param_is_listed_with_its_metrics changes it)
