@@ -133,16 +133,19 @@ class UnseenSamples:
     """
 
     def __init__(self, samples_dir: str | Path, rooms, dataset_rooms, seed: int,
-                 cap_per_class: int | None = None):
+                 cap_per_class: int | None = None, expect: dict | None = None,
+                 partition: str = "triangles"):
         from .dataset import held_out_pool
         from .samplefile import read_samples
 
-        pool, idx = held_out_pool(samples_dir, rooms, dataset_rooms, seed, cap_per_class)
+        pool, idx = held_out_pool(samples_dir, rooms, dataset_rooms, seed, cap_per_class, expect)
+        self.partition = partition
         self.rooms = pool.rooms
         self.labels = pool.label[idx].astype(np.int64)
         self.room = pool.room[idx].astype(np.int64)
         self.view = pool.arrays["view"][idx].astype(np.int64)
-        self.utility = np.empty((len(idx), 64, 64), np.float32)
+        size = int(pool.settings["input_size"])
+        self.utility = np.empty((len(idx), size, size), np.float32)
         self.depth, self.scaled_depth, offset = [], [], 0
         for r, path in enumerate(pool.paths):
             mine = np.flatnonzero(self.room == r)
@@ -162,14 +165,15 @@ class UnseenSamples:
         return np.bincount(self.labels, minlength=4)
 
     def inputs(self, model: str, indices, depth_max_m: float) -> np.ndarray:
-        """(B, C, 64, 64) float32 inputs of ``model`` (``nbv.inputs.build_inputs``)."""
+        """(B, C, S, S) float32 inputs of ``model`` (``nbv.inputs.build_inputs``)."""
         from .inputs import build_inputs, sources
 
         idx = np.asarray(indices, np.int64)
         v = self.view[idx]
         get = {"depth": lambda: self.depth[v], "scaled_depth": lambda: self.scaled_depth[v],
                "utility": lambda: self.utility[idx]}
-        return build_inputs(model, {k: get[k]() for k in sources(model)}, depth_max_m)
+        return build_inputs(model, {k: get[k]() for k in sources(model)}, depth_max_m,
+                            self.partition)
 
     def for_model(self, model: str, depth_max_m: float) -> "_ModelView":
         return _ModelView(self, model, float(depth_max_m))
@@ -198,9 +202,11 @@ class _ModelView:
 # --------------------------------------------------------------------------- #
 # Reports
 # --------------------------------------------------------------------------- #
-def confusion_png(cm: np.ndarray, path: str | Path, title: str) -> Path:
+def confusion_png(cm: np.ndarray, path: str | Path, title: str,
+                  truth: str = "OracleDepth2") -> Path:
     """PNG of a 4 x 4 confusion matrix: colour = fraction of the true class (row),
-    text = count and fraction. Written atomically."""
+    text = count and fraction; ``truth`` names the labels (OracleDepthK of
+    ``samples.lookahead``). Written atomically."""
     plt = pyplot()
 
     cm = np.asarray(cm)
@@ -214,7 +220,7 @@ def confusion_png(cm: np.ndarray, path: str | Path, title: str) -> Path:
     ax.set_xticks(range(4), DIRECTIONS)
     ax.set_yticks(range(4), DIRECTIONS)
     ax.set_xlabel("predicted")
-    ax.set_ylabel("true (OracleDepth2)")
+    ax.set_ylabel(f"true ({truth})")
     ax.set_title(title, fontsize=9)
     fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04, label="fraction of true class")
     fig.tight_layout()
