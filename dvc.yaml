@@ -90,6 +90,7 @@ stages:
         - stages/samples.py
         - nbv/camera.py
         - nbv/config_data.py
+        - nbv/design.py
         - nbv/frames.py
         - nbv/io.py
         - nbv/names.py
@@ -121,6 +122,7 @@ stages:
       - nbv/config.py
       - nbv/config_data.py
       - nbv/dataset.py
+      - nbv/design.py
       - nbv/io.py
       - nbv/names.py
       - nbv/onpolicyfile.py
@@ -132,6 +134,10 @@ stages:
       - base.seed
       - base.depth_max_m
       - dataset
+      - samples.map_fov_deg
+      - samples.map_step_deg
+      - samples.lookahead
+      - samples.input_size
       - explore.rooms
     outs:
       - data/dataset
@@ -152,6 +158,7 @@ stages:
         - nbv/checkpoint.py
         - nbv/config.py
         - nbv/config_data.py
+        - nbv/design.py
         - nbv/inputs.py
         - nbv/io.py
         - nbv/names.py
@@ -178,6 +185,11 @@ stages:
         - train.mlp_input_size
         - train.target
         - train.soft_temperature
+        - train.partition
+        - samples.map_fov_deg
+        - samples.map_step_deg
+        - samples.lookahead
+        - samples.input_size
       outs:
         - models/${item}
 
@@ -195,6 +207,7 @@ stages:
       - nbv/camera.py
       - nbv/config.py
       - nbv/config_data.py
+      - nbv/design.py
       - nbv/io.py
       - nbv/names.py
       - nbv/onpolicyfile.py
@@ -226,6 +239,7 @@ stages:
         - nbv/checkpoint.py
         - nbv/config.py
         - nbv/config_data.py
+        - nbv/design.py
         - nbv/explore.py
         - nbv/explore_room.py
         - nbv/frames.py
@@ -253,6 +267,10 @@ stages:
         - samples.free_margin_m
         - samples.max_grid_voxels
         - samples.tie_break
+        - samples.map_fov_deg
+        - samples.map_step_deg
+        - samples.lookahead
+        - samples.input_size
         - dataset.train_rooms
         - evaluate.unseen_rooms
         - explore.rooms
@@ -260,6 +278,7 @@ stages:
         - explore.combgain_ray_stride
         - explore.combgain_cnn_weight
         - train.mlp_weights_path
+        - train.partition
         - onpolicy.rooms
         - onpolicy.rounds.${key}
         - onpolicy.first_policies
@@ -286,6 +305,7 @@ stages:
         - nbv/config.py
         - nbv/config_data.py
         - nbv/dataset.py
+        - nbv/design.py
         - nbv/io.py
         - nbv/names.py
         - nbv/onpolicyfile.py
@@ -297,6 +317,10 @@ stages:
         - base.seed
         - base.depth_max_m
         - dataset
+        - samples.map_fov_deg
+        - samples.map_step_deg
+        - samples.lookahead
+        - samples.input_size
         - explore.rooms
         - evaluate.unseen_rooms
         - onpolicy.share
@@ -321,6 +345,7 @@ stages:
         - nbv/checkpoint.py
         - nbv/config.py
         - nbv/config_data.py
+        - nbv/design.py
         - nbv/inputs.py
         - nbv/io.py
         - nbv/names.py
@@ -347,6 +372,11 @@ stages:
         - train.mlp_input_size
         - train.target
         - train.soft_temperature
+        - train.partition
+        - samples.map_fov_deg
+        - samples.map_step_deg
+        - samples.lookahead
+        - samples.input_size
         - onpolicy.model
       outs:
         - models_onpolicy/${key}
@@ -367,6 +397,7 @@ stages:
       - nbv/config.py
       - nbv/config_data.py
       - nbv/dataset.py
+      - nbv/design.py
       - nbv/evaluate.py
       - nbv/inputs.py
       - nbv/io.py
@@ -385,6 +416,11 @@ stages:
       - dataset.cap_per_class
       - train.models
       - train.mlp_weights_path
+      - train.partition
+      - samples.map_fov_deg
+      - samples.map_step_deg
+      - samples.lookahead
+      - samples.input_size
       - explore.rooms
       - evaluate
     outs:
@@ -410,6 +446,7 @@ stages:
       - nbv/checkpoint.py
       - nbv/config.py
       - nbv/config_data.py
+      - nbv/design.py
       - nbv/explore.py
       - nbv/explore_report.py
       - nbv/explore_room.py
@@ -436,7 +473,12 @@ stages:
       - samples.free_margin_m
       - samples.max_grid_voxels
       - samples.tie_break
+      - samples.map_fov_deg
+      - samples.map_step_deg
+      - samples.lookahead
+      - samples.input_size
       - train.mlp_weights_path
+      - train.partition
       - explore
     outs:
       - eval/exploration/coverage.csv

@@ -55,6 +55,15 @@ samples:
   all_zero: flag             # all-zero gains: flag (the dataset drops them) | drop here
   max_grid_voxels: 200000000 # memory bound of the dense grid (about 3 bytes a voxel)
   jobs: 1                    # worker processes per room; 1 = in-process
+  # The method's design choices (README "Ablations"; nbv/design.py). Files record a setting
+  # only where it differs from these values, so at these defaults they are byte for byte
+  # the files of the versions before the settings were parameters.
+  map_fov_deg: [108.0, 99.0] # utility map field of view, horizontal x vertical degrees: the
+                             # two-step neighbourhood (the paper's); [82.8, 72.0] = one step
+  map_step_deg: 0.9          # angle between map rays: 108 x 99 at 0.9 = 110 x 120 rays
+  lookahead: 2               # label K: true depth 1..K moves ahead (1, 2, 3 = OracleDepth,
+                             # OracleDepth2, OracleDepth3)
+  input_size: 64             # side of the networks' inputs (utility map and depth resized)
 
 cluster:                     # where render, samples and explore's runs compute; never
                              # what: no stage's DVC parameter (README "A Dask cluster")
@@ -92,6 +101,8 @@ train:
   target: hard               # hard: the OracleDepth2 label (the paper) | soft: a distribution
                              # from the four gains, softmax(gain / (soft_temperature * best gain))
   soft_temperature: 0.25     # soft target only: small = close to the label, large = uniform
+  partition: triangles       # direction masks of CNN4D/CNN5D/MLP4D/MLP5D inputs and BaseGain:
+                             # triangles (the paper's) | halves (overlapping, as BaseGainRec)
 
 evaluate:
   batch_size: 256

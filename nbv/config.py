@@ -118,6 +118,9 @@ class Train:
     soft_temperature: float
     """Temperature of the soft target: softmax of gain / (temperature * best gain) over
     the directions that exist; small = close to the label, large = close to uniform."""
+    partition: Literal["triangles", "halves"]
+    """The four direction masks of the CNN4D/CNN5D (and MLP4D/MLP5D) utility channels and
+    of BaseGain: the triangles cut by the diagonals (the paper's) or overlapping halves."""
 
     def validate(self, key: str) -> None:
         if not self.models:
@@ -341,16 +344,10 @@ class Onpolicy:
 
 
 @dataclass(frozen=True)
-class Params:
-    """The whole ``params.yaml``."""
+class Params(DataParams):
+    """The whole ``params.yaml``: the data stages' sections (``DataParams``) and the
+    learning sections."""
 
-    base: Base
-    rooms: tuple[str, ...]
-    """The rooms the pipeline renders (and later samples); each defined in scenes."""
-    scenes: Scenes
-    render: Render
-    samples: Samples
-    cluster: Cluster
     dataset: Dataset
     train: Train
     evaluate: Evaluate
@@ -358,7 +355,7 @@ class Params:
     onpolicy: Onpolicy
 
     def validate(self, key: str) -> None:
-        DataParams.validate(self, key)  # type: ignore[arg-type]
+        super().validate(key)
         for section, listed in (("dataset.train_rooms", self.dataset.train_rooms),
                                 ("explore.rooms", self.explore.rooms),
                                 ("evaluate.unseen_rooms", self.evaluate.unseen_rooms or ())):

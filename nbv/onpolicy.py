@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import design
 from .config import ROUND0, ConfigError, Params, check_onpolicy_rooms, section_hash
 from .explore import Simulator, check_start, check_utility_map, label_agreement, run_episode
 from .explore_room import ExploreRoom, load_room
@@ -88,7 +89,8 @@ def label_state(room: ExploreRoom, gains: np.ndarray, state: np.ndarray, view: i
     utility map and input."""
     gains = np.asarray(gains).astype(np.int32)
     label, n_tied, all_zero = label_from_gains(gains, tie_break, rng)
-    umap = utility_map(state, room.grid, room.graph.T_world_cam[view], room.depth_max_m)
+    umap = utility_map(state, room.grid, room.graph.T_world_cam[view], room.depth_max_m,
+                      room.geometry)
     return {"gains": gains, "label": label, "n_tied": n_tied, "all_zero": all_zero,
             "utility_map": umap, "utility": utility_input(umap)}
 
@@ -214,12 +216,21 @@ def collect_round(round_name: str, previous_dir: str | Path, models_dir: str | P
 
     Raises ConfigError naming ``onpolicy.rooms`` for an exploration, unseen or
     non-training room, ``onpolicy.rounds`` for an unknown round or a previous aggregate
-    that is not the rounds before it, and the errors of the rooms' inputs.
+    that is not the rounds before it, the ``samples`` design setting that differs from the
+    paper's (the on-policy labels are OracleDepth2 on the default map), and the errors
+    of the rooms' inputs.
     """
     cfg, base = params.onpolicy, params.base
     rooms = params.onpolicy_rooms
     check_onpolicy_rooms(rooms, params.explore.rooms, params.unseen_rooms,
                          params.dataset.train_rooms)
+    data_settings = design.data_settings(params.samples)
+    changed = design.recorded(data_settings)
+    if changed:
+        name = next(iter(changed))
+        raise ConfigError(f"{design.KEYS[name]}: the on-policy stages label states with "
+                          f"the paper's design only ({design.IMPLIED[name]}, not "
+                          f"{changed[name]}); run this ablation without on-policy rounds")
     if round_name not in cfg.rounds:
         raise ConfigError(f"onpolicy.rounds: no round {round_name!r} "
                           f"(rounds: {list(cfg.rounds)})")
@@ -233,7 +244,9 @@ def collect_round(round_name: str, previous_dir: str | Path, models_dir: str | P
     models_round = cfg.rounds[round_name]
     names = list(cfg.policies(round_name))
     strategies, skipped = build_strategies(names, params.explore, models_dir,
-                                           params.train.mlp_weights_path)
+                                           params.train.mlp_weights_path,
+                                           partition=params.train.partition,
+                                           data_settings=data_settings)
     if skipped:
         name, why = next(iter(skipped.items()))
         key = "onpolicy.first_policies" if models_round == ROUND0 else "onpolicy.model"

@@ -2,8 +2,12 @@
 
 A shard holds N balanced samples of one split (train, val or test). The schema is
 ``SCHEMA`` (one entry per array: per-sample shape, dtype, unit, meaning) and
-``ATTRS`` (file attributes); ``docs/dataset-schema.md`` renders both, and a test
-checks that every key and attribute the writer emits is documented there.
+``ATTRS`` (file attributes, and ``DESIGN_ATTRS``: the design settings of
+``nbv.design`` a shard records where they differ from their implied values);
+``docs/dataset-schema.md`` renders them, and a test checks that every key and
+attribute the writer emits is documented there. The shapes in ``SCHEMA`` are those of
+the default settings; ``shapes(settings)`` gives them for any (the utility map follows
+``samples.map_fov_deg`` / ``samples.map_step_deg``, the inputs ``samples.input_size``).
 
 Storage: every array is chunked along the sample axis (``CHUNK_ROWS`` samples per
 chunk), byte-shuffled, compressed (``gzip`` level ``GZIP_LEVEL`` by default; the
@@ -26,10 +30,10 @@ from typing import Iterable, Iterator, Sequence
 import h5py
 import numpy as np
 
-from . import __version__
+from . import __version__, design
 from .io import H5_LIBVER, atomic_path
-from .samplefile import MAX_HISTORY
-from .utility import INPUT_SIZE, MAP_H, MAP_W
+from .samplefile import INPUT_KEYS, MAX_HISTORY
+from .utility import INPUT_SIZE, MAP_H, MAP_W, MapGeometry
 
 SHARD_SCHEMA = "nbv-shard/1"
 SPLITS = ("train", "val", "test")
@@ -51,8 +55,9 @@ class Field:
 S = (INPUT_SIZE, INPUT_SIZE)
 SCHEMA: dict[str, Field] = {
     "depth": Field(S, np.float32, "m",
-                   "z-depth of the current view resized to 64 x 64 with INTER_AREA; 0 = no "
-                   "return (pixels mixing returns and misses average towards 0)"),
+                   "z-depth of the current view resized to 64 x 64 (``samples.input_size``) "
+                   "with INTER_AREA; 0 = no return (pixels mixing returns and misses "
+                   "average towards 0)"),
     "scaled_depth": Field(S, np.float32, "m",
                           "the view's depth resized into the box of the utility input its "
                           "frustum covers (the CNN2DScaled input), 0 outside"),
@@ -61,11 +66,13 @@ SCHEMA: dict[str, Field] = {
                      "of unexplored rays)"),
     "utility_map": Field((MAP_H, MAP_W), np.uint8, "1",
                          "binary utility map, 1 = unexplored, row 0 = top (image up), "
-                         "0.9 degree grid over 108 x 99 degrees"),
+                         "0.9 degree grid over 108 x 99 degrees (``samples.map_step_deg``, "
+                         "``samples.map_fov_deg``)"),
     "label": Field((), np.int8, "class",
-                   "OracleDepth2 label: 0 up, 1 down, 2 left, 3 right"),
+                   "OracleDepthK label (K = ``samples.lookahead``, 2 by default): 0 up, "
+                   "1 down, 2 left, 3 right"),
     "gains": Field((4,), np.int32, "voxels",
-                   "OracleDepth2 gain per direction (up, down, left, right): voxels that "
+                   "OracleDepthK gain per direction (up, down, left, right): voxels that "
                    "become occupied; -1 = no move that way"),
     "n_tied": Field((), np.int8, "count",
                     "number of directions sharing the best gain (1 = no tie); the label "
@@ -83,7 +90,7 @@ SCHEMA: dict[str, Field] = {
 
 # Arrays of a dataset that mixes in on-policy samples (``nbv.onpolicy``): present all
 # together, in every shard of such a dataset, or not at all. ``visited`` is
-# ceil(n_views / 8) bytes per sample (shape -1 here: ``field_shape``).
+# ceil(n_views / 8) bytes per sample (shape -1 here: ``shapes``).
 ONPOLICY_FIELDS: dict[str, Field] = {
     "source": Field((), np.int8, "index",
                     "0 = a neighbourhood sample (the samples stage), 1 = an on-policy sample "
@@ -121,12 +128,30 @@ ONPOLICY_ATTRS: dict[str, str] = {
                 "``policy`` indexes it",
 }
 JSON_ATTRS = ("rooms", "levels", "policies")
+DESIGN_ATTRS: dict[str, str] = {
+    "map_fov_deg": "utility map field of view [horizontal, vertical] in degrees "
+                   "(``samples.map_fov_deg``); absent = [108, 99]",
+    "map_step_deg": "utility map angular step in degrees (``samples.map_step_deg``); "
+                    "absent = 0.9",
+    "lookahead": "K of the OracleDepthK labels and gains (``samples.lookahead``); absent = 2",
+    "input_size": "side of ``depth``, ``scaled_depth`` and ``utility`` "
+                  "(``samples.input_size``); absent = 64",
+}
+"""Optional attributes: a design setting, written only where it differs from its
+implied value (``nbv.design``)."""
 
 
-def field_shape(key: str, n_views: int) -> tuple[int, ...]:
-    """Per-sample shape of array ``key`` in a dataset of ``n_views`` views."""
-    shape = ALL_FIELDS[key].shape
-    return ((int(n_views) + 7) // 8,) if shape == (-1,) else shape
+def shapes(settings, n_views: int = 0) -> dict[str, tuple[int, ...]]:
+    """Per-sample shape of every key of ``ALL_FIELDS`` for the data settings ``settings``
+    in a dataset of ``n_views`` views (``visited``: a packed bit per view)."""
+    size = int(settings["input_size"])
+    out = {k: f.shape for k, f in ALL_FIELDS.items()}
+    out.update({k: (size, size) for k in INPUT_KEYS})
+    out["utility_map"] = MapGeometry.of(settings["map_fov_deg"], settings["map_step_deg"]).shape
+    out.update({k: ((int(n_views) + 7) // 8,) for k, f in ONPOLICY_FIELDS.items()
+                if f.shape == (-1,)})
+    return out
+
 
 class ShardError(ValueError):
     """A shard is missing, truncated, corrupt or of another schema; or a bad request.
@@ -160,7 +185,9 @@ def write_shard(path: str | Path, arrays: dict[str, np.ndarray], attrs: dict,
             for a dataset with on-policy samples every key of ``ONPOLICY_FIELDS`` too.
         attrs: every attribute of ``ATTRS`` except ``schema``, ``n_samples`` and
             ``code_version`` (filled in here), plus ``ONPOLICY_ATTRS`` with on-policy
-            arrays; ``rooms``/``levels``/``policies`` as lists.
+            arrays; ``rooms``/``levels``/``policies`` as lists; and the design settings
+            that differ from their implied values (``DESIGN_ATTRS``,
+            ``nbv.design.recorded``), which set the arrays' shapes.
         compression: ``none``, ``lzf`` or ``gzip`` (at ``level``).
     """
     path = Path(path)
@@ -171,20 +198,21 @@ def write_shard(path: str | Path, arrays: dict[str, np.ndarray], attrs: dict,
     extra = set(arrays) - set(fields)
     assert not missing and not extra, (sorted(missing), sorted(extra))
     n = len(arrays["label"])
+    want = shapes(design.of(attrs), attrs["n_views"])
     for key, fld in fields.items():
         a = arrays[key]
-        shape = field_shape(key, attrs["n_views"])
-        assert a.dtype == fld.dtype and a.shape == (n, *shape), (key, a.dtype, a.shape)
+        assert a.dtype == fld.dtype and a.shape == (n, *want[key]), (key, a.dtype, a.shape)
     full = {**attrs, "schema": SHARD_SCHEMA, "n_samples": n, "code_version": __version__}
     names = {**ATTRS, **ONPOLICY_ATTRS} if onpolicy else ATTRS
-    assert set(full) == set(names), sorted(set(full) ^ set(names))
+    extra = set(full) - set(names)
+    assert set(full) >= set(names) and extra <= set(DESIGN_ATTRS), sorted(set(full) ^ set(names))
+    assert design.recorded({k: full[k] for k in extra}).keys() == extra, "implied value recorded"
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w", libver=H5_LIBVER) as f:
             for key in fields:
                 f.create_dataset(key, data=np.ascontiguousarray(arrays[key]),
-                                 chunks=(max(1, min(n, chunk_rows)),
-                                         *field_shape(key, attrs["n_views"])), **filt)
-            for name in names:
+                                 chunks=(max(1, min(n, chunk_rows)), *want[key]), **filt)
+            for name in [*names, *(a for a in DESIGN_ATTRS if a in extra)]:
                 value = full[name]
                 f.attrs[name] = json.dumps(list(value)) if name in JSON_ATTRS else value
     return path
@@ -226,8 +254,12 @@ def _structure_problems(f: h5py.File) -> tuple[list[str], dict]:
     if onpolicy:
         problems += [f"attribute {a!r} missing (the shard holds on-policy arrays)"
                      for a in ONPOLICY_ATTRS if a not in attrs]
-    n = attrs.get("n_samples")
     n_views = attrs.get("n_views", 0)
+    try:
+        want = shapes(design.of(attrs), n_views if isinstance(n_views, int) else 0)
+    except (TypeError, ValueError, IndexError) as exc:
+        return [*problems, f"design attributes unreadable ({type(exc).__name__}: {exc})"], attrs
+    n = attrs.get("n_samples")
     for key, fld in fields.items():
         if key not in f:
             continue
@@ -235,11 +267,10 @@ def _structure_problems(f: h5py.File) -> tuple[list[str], dict]:
         if not isinstance(ds, h5py.Dataset):
             problems.append(f"{key!r} is not an array")
             continue
-        shape = field_shape(key, n_views if isinstance(n_views, int) else 0)
         if ds.dtype != fld.dtype:
             problems.append(f"{key}: dtype {ds.dtype}, expected {np.dtype(fld.dtype)}")
-        if ds.shape[1:] != shape or ds.shape[:1] != (n,):
-            problems.append(f"{key}: shape {ds.shape}, expected {(n, *shape)}")
+        if ds.shape[1:] != want[key] or ds.shape[:1] != (n,):
+            problems.append(f"{key}: shape {ds.shape}, expected {(n, *want[key])}")
     return problems, attrs
 
 
@@ -320,20 +351,36 @@ def shard_paths(paths: str | Path | Sequence[str | Path]) -> list[Path]:
     return out
 
 
-def load_shards(paths: Sequence[Path], keys: Sequence[str]) -> tuple[dict[str, np.ndarray],
-                                                                      list[dict]]:
+def check_settings(path: str | Path, attrs: dict, expect: dict) -> None:
+    """ShardError naming the parameter when the shard's design settings (``nbv.design``)
+    differ from ``expect``."""
+    diff = design.differences(design.of(attrs, expect), expect)
+    if diff:
+        raise ShardError(path, f"made with other settings: {diff[0]} (rerun the samples and "
+                               "dataset stages)")
+
+
+def load_shards(paths: Sequence[Path], keys: Sequence[str],
+                expect: dict | None = None) -> tuple[dict[str, np.ndarray], list[dict]]:
     """Concatenate ``keys`` of several shards into preallocated in-memory arrays.
 
     Whole datasets are read straight into the output (``read_direct``): no
-    per-sample reads and no second copy. Returns (arrays, attrs of every shard).
+    per-sample reads and no second copy. ``expect``: the data settings every shard
+    must have (``nbv.design.data_settings``); without it, the first shard's. Returns
+    (arrays, attrs of every shard).
     """
     metas = []
     for p in paths:
         attrs = read_attrs(p)
         metas.append(attrs)
+    if expect is None and metas:
+        expect = design.of(metas[0])
+    for p, attrs in zip(paths, metas):
+        check_settings(p, attrs, expect)
     total = sum(int(a["n_samples"]) for a in metas)
     n_views = int(metas[0].get("n_views", 0)) if metas else 0
-    arrays = {k: np.empty((total, *field_shape(k, n_views)), ALL_FIELDS[k].dtype) for k in keys}
+    want = shapes({**design.IMPLIED, **(expect or {})}, n_views)
+    arrays = {k: np.empty((total, *want[k]), ALL_FIELDS[k].dtype) for k in keys}
     lo = 0
     for p, attrs in zip(paths, metas):
         n = int(attrs["n_samples"])

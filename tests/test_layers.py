@@ -11,7 +11,7 @@ from .importgraph import closure, cycles, graph, runs_code, stage_entry
 
 # docs/architecture.md: a module may import modules of its own layer or below.
 LAYERS = {
-    0: ["nbv", "nbv.camera", "nbv.names", "nbv.io", "nbv.runner"],
+    0: ["nbv", "nbv.camera", "nbv.names", "nbv.io", "nbv.runner", "nbv.design"],
     1: ["nbv.config_data", "nbv.config"],
     2: ["nbv.views", "nbv.scenefile", "nbv.scenes", "nbv.procedural", "nbv.render"],
     3: ["nbv.volume", "nbv.utility", "nbv.oracle", "nbv.room_volume"],
@@ -20,14 +20,14 @@ LAYERS = {
     5: ["nbv.nets", "nbv.resnet", "nbv.checkpoint", "nbv.train", "nbv.evaluate"],
     6: ["nbv.explore_room", "nbv.strategies", "nbv.explore", "nbv.explore_report",
         "nbv.compare", "nbv.onpolicy"],
-    7: ["nbv.cli", "nbv.inspect_cmd", "nbv.viz"],
+    7: ["nbv.cli", "nbv.inspect_cmd", "nbv.viz", "nbv.ablations"],
     8: ["stages", "stages._common", "stages.scenes", "stages.render", "stages.samples",
         "stages.dataset", "stages.train", "stages.evaluate", "stages.explore",
         "stages.compare", "stages.onpolicy_start", "stages.onpolicy", "stages.dataset_onpolicy",
         "stages.train_onpolicy"],
 }
 LAYER_OF = {m: k for k, ms in LAYERS.items() for m in ms}
-LEAVES = ["nbv.camera", "nbv.names", "nbv.io", "nbv.runner"]
+LEAVES = ["nbv.camera", "nbv.names", "nbv.io", "nbv.runner", "nbv.design"]
 
 
 @pytest.fixture(scope="module")

@@ -33,7 +33,7 @@ from nbv.room_volume import observe_room
 from nbv.samples import reference_sample, view_inputs
 from nbv.scenes import build_scene
 from nbv.strategies import Strategy, build_strategies
-from nbv.utility import utility_input
+from nbv.utility import DEFAULT_MAP, INPUT_SIZE, utility_input
 from nbv.views import make_view_graph
 from nbv.volume import make_grid, sphere_free_voxels
 
@@ -136,13 +136,13 @@ def test_a_stored_state_recomputes_from_its_provenance(fx, collected):
     for p in (0, 1):
         mine = np.flatnonzero(a["policy"] == p)
         rows |= {int(mine[len(mine) // 2]), int(mine[-1])}
-    inputs = view_inputs(fx["depth"], fx["camera"])
+    inputs = view_inputs(fx["depth"], fx["camera"], INPUT_SIZE, DEFAULT_MAP)
     for i in sorted(rows):
         v = int(a["view"][i])
         visited = unpack_views(a["visited"][i], room.n_views)
         history = [int(x) for x in visited if x != v]
         umap, gains = reference_sample(fx["depth"], g.T_world_cam, fx["camera"], fx["grid"],
-                                       fx["sphere"], g.move, g.move2, v, history, 5.5, 1)
+                                       fx["sphere"], g.move, v, history, 5.5, 1, 2, DEFAULT_MAP)
         np.testing.assert_array_equal(a["gains"][i], gains, err_msg=f"row {i}")
         label, n_tied, all_zero = label_from_gains(gains, "first")
         assert (a["label"][i], a["n_tied"][i], a["all_zero"][i]) == (label, n_tied, all_zero)
@@ -231,6 +231,18 @@ def test_the_round_refuses_held_out_rooms_itself(tmp_path, params):
     bad = dataclasses.replace(params, onpolicy=dataclasses.replace(
         params.onpolicy, rooms=("room_000", "morse")))
     with pytest.raises(ConfigError, match="onpolicy.rooms: 'morse' is an exploration room"):
+        collect_round("r1", tmp_path, tmp_path, tmp_path, tmp_path, tmp_path, tmp_path / "o",
+                      bad)
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("change,key", [({"lookahead": 3}, "samples.lookahead"),
+                                        ({"map_step_deg": 1.8}, "samples.map_step_deg")])
+def test_the_round_refuses_a_design_ablation(tmp_path, params, change, key):
+    """The on-policy labels are the paper's (OracleDepth2 on the default map): an
+    ablation of the samples' design is refused naming its key, before any file."""
+    bad = dataclasses.replace(params, samples=dataclasses.replace(params.samples, **change))
+    with pytest.raises(ConfigError, match=f"^{key}: the on-policy stages"):
         collect_round("r1", tmp_path, tmp_path, tmp_path, tmp_path, tmp_path, tmp_path / "o",
                       bad)
     assert not (tmp_path / "o").exists()
