@@ -98,6 +98,9 @@ train:
   max_val_samples: 1500      # seeded random subset of the val split; null = all
   mlp_weights_path: null     # resnet101 ImageNet state dict (.pth) | imagenet (download) | null = skip MLPs
   mlp_input_size: 64         # side each channel is resized to before ResNet-101 (64 = as the paper)
+  target: hard               # hard: the OracleDepth2 label (the paper) | soft: a distribution
+                             # from the four gains, softmax(gain / (soft_temperature * best gain))
+  soft_temperature: 0.25     # soft target only: small = close to the label, large = uniform
   partition: triangles       # direction masks of CNN4D/CNN5D/MLP4D/MLP5D inputs and BaseGain:
                              # triangles (the paper's) | halves (overlapping, as BaseGainRec)
 
@@ -124,3 +127,16 @@ explore:                     # the exploration benchmark (docs/exploration.md)
   jobs: 1                    # worker processes over (room, start) runs; 1 = in-process
   revisits: allow            # allow (the paper's protocol) | avoid: prefer moves to unvisited views
   ours: null                 # quality metrics: our model vs CNN5D; null = best learned but CNN5D
+
+onpolicy:                    # training states from the policies' own runs (DAgger; README)
+  rooms: null                # null = dataset.train_rooms; never an exploration or unseen room
+  rounds: {r1: r0}           # unrolled rounds (DVC foreach), each naming the round before it
+                             # (r0 = the paper-recipe models); add r2: r1 for a second round
+  first_policies: [OracleDepth2, CNN5D]  # round 1: the expert's runs and the paper-recipe CNN5D's
+  model: CNN5D               # trained on each round's mix -> models_onpolicy/<round>/CNN5D,
+                             # the policy of the next round
+  starts: 8                  # seeded start views per room and round (any view of the sphere)
+  steps: 150                 # moves per run (as explore.steps); each decision's state is a sample
+  share: 0.5                 # on-policy share of every class in every split of the mixed dataset
+  revisits: allow            # the runs' revisit rule (as explore.revisits, set apart from it)
+  jobs: 1                    # worker processes over a room's start views; 1 = in-process

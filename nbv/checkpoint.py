@@ -131,14 +131,16 @@ def model_settings(model: str, data_settings: dict, partition: str) -> dict:
 
 
 def save_checkpoint(path: Path, model_name: str, model: nn.Module, net: nn.Module,
-                     cfg: TrainConfig, seed: int, epoch: int, row: dict, n_train: int,
+                     cfg: TrainConfig | dict, seed: int, epoch: int, row: dict, n_train: int,
                      n_val: int, data_settings: dict | None = None) -> None:
-    """Write ``model.pt``; ``data_settings``: the design settings of the training data
-    (``nbv.design``; None = the implied ones)."""
-    settings = design.recorded(model_settings(model_name, dict(data_settings or {}),
-                                              cfg.partition))
+    """Write ``model.pt``. ``cfg``: the ``train`` section, or the record of it that the
+    checkpoint keeps (``nbv.train.train_record``); its ``partition`` is kept as a design
+    setting. ``data_settings``: the design settings of the training data (``nbv.design``;
+    None = the implied ones)."""
     train_config = _plain(cfg)
-    train_config.pop("partition", None)
+    partition = train_config.pop("partition")
+    settings = design.recorded(model_settings(model_name, dict(data_settings or {}),
+                                              partition))
     ckpt = {
         "schema": CHECKPOINT_SCHEMA,
         "model": model_name,
