@@ -434,12 +434,14 @@ stages:
   explore:
     cmd: >-
       python -m stages.explore --scenes data/scenes --renders data/renders
-      --samples data/samples --models models --out eval/exploration
+      --samples data/samples --models models --models-onpolicy models_onpolicy
+      --out eval/exploration
     deps:
       - data/scenes
       - data/renders
       - data/samples
       - models
+      - models_onpolicy
       - stages/_common.py
       - stages/explore.py
       - nbv/camera.py

@@ -117,7 +117,9 @@ explore:                     # the exploration benchmark (docs/exploration.md)
   steps: 150                 # moves per run (151 coverage values: start view + each move)
   strategies: [Random, BaseGain, BaseGainRec, Count, OracleDepth, OracleDepth2, OracleDepth3,
                CombGain, CNNDepth, CNNUtility, CNN2D, CNN2DScaled, CNN4D, CNN5D,
-               MLP2D, MLP4D, MLP5D, MLP2DScaled]  # models: models/<name>; missing = skipped
+               MLP2D, MLP4D, MLP5D, MLP2DScaled, CNN5D@r1]
+               # models: models/<name>; <model>@<round>: models_onpolicy/<round>/<model>
+               # (onpolicy.rounds); a missing model is skipped
   count_pixel_stride: 8      # Count: depth-camera pixel rays every 8th row/column (80 x 60)
   combgain_ray_stride: 2     # CombGain: every 2nd row/column of the utility-map rays
   combgain_cnn_weight: 0.1   # CombGain: gain / best gain + 0.1 * CNNDepth probability
@@ -126,7 +128,7 @@ explore:                     # the exploration benchmark (docs/exploration.md)
   approach_ratio: 0.9        # findings: "approaches OracleDepth2" = at least 90% of its final
   jobs: 1                    # worker processes over (room, start) runs; 1 = in-process
   revisits: allow            # allow (the paper's protocol) | avoid: prefer moves to unvisited views
-  ours: null                 # quality metrics: our model vs CNN5D; null = best learned but CNN5D
+  ours: CNN5D@r1             # quality metrics: our model vs CNN5D; null = best learned but CNN5D
 
 onpolicy:                    # training states from the policies' own runs (DAgger; README)
   rooms: null                # null = dataset.train_rooms; never an exploration or unseen room

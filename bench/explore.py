@@ -173,7 +173,8 @@ def main() -> None:
             t1 = time.perf_counter()
             subprocess.run([sys.executable, "-m", "stages.explore", "--params", args.params,
                             "--scenes", "data/scenes", "--renders", "data/renders",
-                            "--samples", "data/samples", "--models", "models", "--out", str(out)],
+                            "--samples", "data/samples", "--models", "models",
+                            "--models-onpolicy", "models_onpolicy", "--out", str(out)],
                            check=True, cwd=ROOT)
             stage_s = round(time.perf_counter() - t1, 1)
             stage_skipped = json.loads((out / "metrics.json").read_text())["skipped"]

@@ -31,7 +31,7 @@ from .config_data import (  # noqa: F401  (re-exported: one import for the whole
     read_params_file,
     section_hash,
 )
-from .names import CNN_MODELS, HANDCRAFTED_STRATEGIES, MODELS
+from .names import CNN_MODELS, HANDCRAFTED_STRATEGIES, MODELS, is_learned, split_round
 
 ONPOLICY_STRATEGIES = tuple(s for s in HANDCRAFTED_STRATEGIES if s != "CombGain")
 """Strategies without a model of their own that can make on-policy runs (CombGain reads
@@ -246,9 +246,12 @@ class Explore:
                               f"{list(self.strategies)}")
         known = (*HANDCRAFTED_STRATEGIES, *MODELS)
         for name in self.strategies:
+            model, round_name = split_round(name)
+            if round_name is not None and model in CNN_MODELS and round_name:
+                continue  # an on-policy round's model: Params.validate checks the round
             if name not in known:
-                raise ConfigError(f"{key}.strategies: unknown strategy {name!r} "
-                                  f"(known: {', '.join(known)})")
+                raise ConfigError(f"{key}.strategies: unknown strategy {name!r} (known: "
+                                  f"{', '.join(known)}, or <CNN model>@<on-policy round>)")
         for name in ("steps", "count_pixel_stride", "combgain_ray_stride", "jobs"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{key}.{name}: must be >= 1, got {getattr(self, name)}")
@@ -263,7 +266,7 @@ class Explore:
         if not 0 < self.approach_ratio <= 1:
             raise ConfigError(f"{key}.approach_ratio: must be in (0, 1], got {self.approach_ratio}")
         if self.ours is not None:
-            if self.ours not in MODELS:
+            if not is_learned(self.ours):
                 raise ConfigError(f"{key}.ours: {self.ours!r} is not a model (known: "
                                   f"{', '.join(MODELS)}) or null")
             if self.ours == "CNN5D":
@@ -376,6 +379,16 @@ class Params(DataParams):
             if name in CNN_MODELS and name not in self.train.models:
                 raise ConfigError(f"onpolicy.first_policies: {name!r} is not trained "
                                   f"(train.models: {list(self.train.models)})")
+        for name in self.explore.strategies:
+            model, round_name = split_round(name)
+            if round_name is None:
+                continue
+            if round_name not in self.onpolicy.rounds:
+                raise ConfigError(f"explore.strategies: {name!r} names no on-policy round "
+                                  f"(onpolicy.rounds: {list(self.onpolicy.rounds)})")
+            if model != self.onpolicy.model:
+                raise ConfigError(f"explore.strategies: {name!r}: the on-policy rounds train "
+                                  f"{self.onpolicy.model} (onpolicy.model), not {model}")
 
     @property
     def onpolicy_rooms(self) -> tuple[str, ...]:

@@ -49,7 +49,7 @@ from .explore import (
     paired_difference,
 )
 from .io import pyplot, save_png
-from .names import MODEL_INPUTS
+from .names import MODEL_INPUTS, is_learned
 from .oracle import label_from_gains
 
 # The paper's Table 3 (seconds per decision, desktop Core i7, utility map included).
@@ -178,7 +178,7 @@ def pick_ours(summaries: dict[str, StrategySummary], ours: str | None) -> tuple[
     coverage (ties: the first in ``explore.strategies`` order); None when there is none."""
     if ours is not None:
         return ours, "explore.ours"
-    learned = [n for n in summaries if n in MODEL_INPUTS and n != BASELINE]
+    learned = [n for n in summaries if is_learned(n) and n != BASELINE]
     if not learned:
         return None, "no learned model other than CNN5D ran"
     return (max(learned, key=lambda n: summaries[n].final_mean),
@@ -194,7 +194,7 @@ def quality(summaries: dict[str, StrategySummary], episodes: list[Episode], ours
     def final(name):
         return S[name].final_mean if name in S else None
 
-    learned = [n for n in S if n in MODEL_INPUTS]
+    learned = [n for n in S if is_learned(n)]
     best = max(learned, key=lambda n: S[n].final_mean) if learned else None
     od2 = final("OracleDepth2")
     name, why = pick_ours(S, ours)
@@ -363,10 +363,8 @@ def findings(summaries: dict[str, StrategySummary], skipped: dict[str, str], cfg
             f"{cfg.approach_ratio:.0%})"
             + (f"; {_missing(S, ('CNN2D', 'CNN5D'), skipped)}" if len(cnns) < 2 else "")))
 
-    from .inputs import MODEL_INPUTS
-
     claim = "CNNDepth is the worst learned strategy"
-    learned = [n for n in S if n in MODEL_INPUTS]
+    learned = [n for n in S if n in MODEL_INPUTS]  # the paper's claim: its recipe's models
     if "CNNDepth" not in S or len(learned) < 2:
         out.append(Finding(claim, "not tested",
                            _missing(S, ("CNNDepth",), skipped) or "needs a second trained model"))
@@ -429,7 +427,7 @@ def diagnostics_md(summaries: dict[str, StrategySummary]) -> list[str]:
 def paired_pairs(summaries: dict[str, StrategySummary], ours: str | None) -> list[tuple[str, str]]:
     """The (a, b) pairs of the paired-difference table: our model and each learned
     model against CNN5D, BaseGain and OracleDepth2 (those that ran)."""
-    learned = [n for n in summaries if n in MODEL_INPUTS]
+    learned = [n for n in summaries if is_learned(n)]
     if ours in learned:
         learned.remove(ours)
         learned.insert(0, ours)

@@ -33,3 +33,18 @@ HANDCRAFTED_STRATEGIES: tuple[str, ...] = (
     "Random", "BaseGain", "BaseGainRec", "Count", "OracleDepth", "OracleDepth2",
     "OracleDepth3", "CombGain")
 """Strategies that need no trained model of their own (CombGain reads CNNDepth's)."""
+
+ROUND_SEP = "@"
+"""``<model>@<round>``: the model an on-policy round trained (``models_onpolicy/<round>/
+<model>``), as an exploration strategy; a bare model name is the paper recipe's."""
+
+
+def split_round(name: str) -> tuple[str, str | None]:
+    """(model or strategy, on-policy round or None) of a strategy name."""
+    model, sep, round_name = name.partition(ROUND_SEP)
+    return (model, round_name) if sep else (name, None)
+
+
+def is_learned(name: str) -> bool:
+    """Whether strategy ``name`` is a trained model (``CNN5D``, ``CNN5D@r1``, ...)."""
+    return split_round(name)[0] in MODEL_INPUTS

@@ -302,16 +302,20 @@ class OracleDepth(_Stamped):
 
 
 class Learned(Strategy):
-    """A trained network (``models/<name>/model.pt``) on the dataset's inputs, their
-    utility channels partitioned by ``partition`` (``train.partition``)."""
+    """A trained network (``models/<name>/model.pt``, or an on-policy round's
+    ``models_onpolicy/<round>/<model>/model.pt`` named ``<model>@<round>``) on the
+    dataset's inputs, their utility channels partitioned by ``partition``
+    (``train.partition``)."""
 
     def __init__(self, name: str, net, partition: str = "triangles"):
         from .inputs import sources
+        from .names import split_round
 
         self.name = name
+        self.model = split_round(name)[0]
         self.net = net
         self.partition = partition
-        self.sources = sources(name)
+        self.sources = sources(self.model)
         self.uses_utility_map = "utility" in self.sources
 
     def inputs(self, view: int, state: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
@@ -324,7 +328,7 @@ class Learned(Strategy):
         arrays = {"depth": room.depth_input[view][None],
                   "scaled_depth": room.scaled_depth_input[view][None],
                   "utility": None if umap is None else utility_input(umap, room.input_size)[None]}
-        x = build_inputs(self.name, {k: arrays[k] for k in self.sources}, room.depth_max_m,
+        x = build_inputs(self.model, {k: arrays[k] for k in self.sources}, room.depth_max_m,
                          self.partition)
         return x, umap
 
@@ -419,27 +423,32 @@ def load_network(models_dir: str | Path, name: str, weights_path=None,
 
 def build_strategies(names, cfg, models_dir: str | Path | None, weights_path=None,
                      networks: dict | None = None, partition: str = "triangles",
-                     data_settings: dict | None = None
+                     data_settings: dict | None = None,
+                     onpolicy_dir: str | Path | None = None
                      ) -> tuple[list[Strategy], dict[str, str]]:
     """The strategies ``names`` (``explore.strategies``) and {skipped name: reason}.
 
-    Learned strategies load ``models_dir/<name>/model.pt`` (``load_network``, which
+    Learned strategies load ``models_dir/<name>/model.pt``, and ``<model>@<round>``
+    loads ``onpolicy_dir/<round>/<model>/model.pt`` (``load_network``, which
     refuses a model trained with design settings other than ``data_settings`` and
     ``partition`` when ``data_settings`` is given) unless ``networks`` already holds a
     network for the name (tests, benchmarks); CombGain needs CNNDepth's. ``cfg`` is the
     ``explore`` section; ``partition`` (``train.partition``) is BaseGain's and the
     learned models' partition.
     """
-    from .names import MODEL_INPUTS
+    from .names import is_learned, split_round
 
     networks = dict(networks or {})
     skipped: dict[str, str] = {}
 
     def network(name: str):
         if name not in networks:
-            if models_dir is None:
+            model, round_name = split_round(name)
+            folder = models_dir if round_name is None else (
+                None if onpolicy_dir is None else Path(onpolicy_dir) / round_name)
+            if folder is None:
                 raise StrategySkipped(f"{name}: no models folder given")
-            networks[name] = load_network(models_dir, name, weights_path,
+            networks[name] = load_network(folder, model, weights_path,
                                           None if data_settings is None
                                           else (data_settings, partition))
         return networks[name]
@@ -463,7 +472,7 @@ def build_strategies(names, cfg, models_dir: str | Path | None, weights_path=Non
                     raise StrategySkipped(f"CombGain needs CNNDepth: {exc}") from None
                 out.append(CombGain(Learned("CNNDepth", net), cfg.combgain_ray_stride,
                                     cfg.combgain_cnn_weight))
-            elif name in MODEL_INPUTS:
+            elif is_learned(name):
                 out.append(Learned(name, network(name), partition))
             else:
                 raise ValueError(f"explore.strategies: unknown strategy {name!r}")

@@ -28,6 +28,8 @@ def main(argv=None) -> None:
                               renders="folder of the render folders (<room>/)",
                               samples="folder of the samples folders (<room>/)",
                               models="folder of the trained models (<model>/)",
+                              models_onpolicy="folder of the on-policy rounds' models "
+                                              "(<round>/<model>/: strategies <model>@<round>)",
                               out="output folder of the exploration benchmark")
     base, cfg = params.base, params.explore
     scheduler = DaskScheduler.from_config(params.cluster)  # None: this machine, cfg.jobs
@@ -44,7 +46,8 @@ def main(argv=None) -> None:
                                                params.train.mlp_weights_path,
                                                partition=params.train.partition,
                                                data_settings=design.data_settings(
-                                                   params.samples))
+                                                   params.samples),
+                                               onpolicy_dir=args.models_onpolicy)
         for name, why in skipped.items():
             print(f"{name}: skipped ({why})")
         if not strategies:

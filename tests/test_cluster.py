@@ -65,7 +65,8 @@ def _explore(params: Path, inputs: Path, out: Path) -> None:
 
     explore.main(["--params", str(params), "--scenes", str(inputs / "scenes"), "--renders",
                   str(out / "renders"), "--samples", str(out / "samples"), "--models",
-                  str(inputs / "models"), "--out", str(out / "exploration")])
+                  str(inputs / "models"), "--models-onpolicy", str(inputs / "models_onpolicy"),
+                  "--out", str(out / "exploration")])
 
 
 def _same_room_files(a: Path, b: Path, rooms=ROOMS, kinds=("renders", "samples")) -> None:

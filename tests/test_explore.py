@@ -490,6 +490,25 @@ def test_learned_strategies_see_the_datasets_inputs(fx, models_dir, tmp_path):
     assert len({datasets["CNNUtility"].inputs([s]).tobytes() for s in range(n)}) > 10
 
 
+def test_an_onpolicy_rounds_model_is_a_strategy(fx, models_dir, tmp_path):
+    """``CNN5D@r1`` loads ``<onpolicy_dir>/r1/CNN5D`` (not ``models/CNN5D``), reads
+    CNN5D's inputs and keeps its own name; without the folder it is skipped."""
+    write_random_checkpoint(tmp_path / "r1" / "CNN5D", "CNN5D", seed=7)
+    (ours, paper), skipped = build_strategies(("CNN5D@r1", "CNN5D"), explore_cfg(), models_dir,
+                                              onpolicy_dir=tmp_path)
+    assert not skipped and (ours.name, ours.model, paper.name) == ("CNN5D@r1", "CNN5D", "CNN5D")
+    room = fx["room"]
+    sim = history_state(room, 41, [40])
+    for s in (ours, paper):
+        s.reset(room, 41, SEED)
+    np.testing.assert_array_equal(ours.inputs(41, sim.state)[0], paper.inputs(41, sim.state)[0])
+    assert not np.allclose(ours.scores(41, sim.state), paper.scores(41, sim.state))
+    _, skipped = build_strategies(("CNN5D@r1",), explore_cfg(), models_dir)
+    assert "no models folder" in skipped["CNN5D@r1"]
+    _, skipped = build_strategies(("CNN5D@r2",), explore_cfg(), models_dir, onpolicy_dir=tmp_path)
+    assert "r2/CNN5D/model.pt: checkpoint not found" in skipped["CNN5D@r2"]
+
+
 def test_missing_and_skipped_models_are_skipped(tmp_path, models_dir):
     names = ("Random", "CNN2D", "MLP2D", "CombGain")
     strategies, skipped = build_strategies(names, explore_cfg(), tmp_path)
@@ -647,7 +666,8 @@ def test_stage_end_to_end(tmp_path, params, small_camera):
     out = tmp_path / "eval" / "exploration"
     main(["--params", str(tmp_path / "params.yaml"), "--scenes", str(tmp_path / "scenes"),
           "--renders", str(tmp_path / "renders"), "--samples", str(tmp_path / "samples"),
-          "--models", str(tmp_path / "models"), "--out", str(out)])
+          "--models", str(tmp_path / "models"), "--models-onpolicy",
+          str(tmp_path / "models_onpolicy"), "--out", str(out)])
     m = json.loads((out / "metrics.json").read_text())
     assert list(m["strategies"]) == ["Random", "BaseGain", "OracleDepth2"]
     assert m["skipped"] == ["CNN2D"] and m["runs_per_strategy"] == 2

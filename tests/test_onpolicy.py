@@ -207,6 +207,12 @@ def test_file_roundtrip_and_errors(tmp_path, collected):
     (lambda p: p["onpolicy"].update(share=1.5), "onpolicy.share: must be in [0, 1]"),
     (lambda p: p["onpolicy"].update(starts=0), "onpolicy.starts: must be >= 1"),
     (lambda p: p["onpolicy"].update(colour="red"), "onpolicy.colour: unknown key"),
+    (lambda p: p["explore"].update(strategies=["Random", "CNN5D@r9"], ours=None),
+     "explore.strategies: 'CNN5D@r9' names no on-policy round"),
+    (lambda p: p["explore"].update(strategies=["Random", "CNN2D@r1"], ours=None),
+     "the on-policy rounds train CNN5D (onpolicy.model), not CNN2D"),
+    (lambda p: p["explore"].update(strategies=["Random", "MLP5D@r1"], ours=None),
+     "explore.strategies: unknown strategy 'MLP5D@r1'"),
 ])
 def test_bad_onpolicy_params_name_the_key(tmp_path, mutate, message):
     with pytest.raises(ConfigError) as info:
