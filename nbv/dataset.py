@@ -567,7 +567,8 @@ class OnpolicyPool:
 
 
 def gather_onpolicy(folder: str | Path, rooms: Sequence[str], n_views: int,
-                    exclude_rooms: Sequence[str] = ()) -> OnpolicyPool:
+                    exclude_rooms: Sequence[str] = (), expect: dict | None = None
+                    ) -> OnpolicyPool:
     """Read an on-policy aggregate (``rounds.json`` and its files, ``nbv.onpolicy``),
     dropping ``all_zero`` states and states an earlier round already holds (the same
     room, view and visited set: the same sample).
@@ -575,7 +576,8 @@ def gather_onpolicy(folder: str | Path, rooms: Sequence[str], n_views: int,
     Raises ConfigError naming ``onpolicy.rooms`` for a room of ``exclude_rooms`` (the
     exploration and unseen rooms) or outside ``rooms`` (the training rooms),
     OnpolicyError naming the file for an unreadable file, DatasetError when a file
-    disagrees with the dataset (views, room, round).
+    disagrees with the dataset (views, room, round) or was made with design settings
+    other than ``expect`` (``nbv.design``, naming the parameter; None: not checked).
     """
     folder = Path(folder)
     meta = read_rounds(folder)
@@ -603,6 +605,11 @@ def gather_onpolicy(folder: str | Path, rooms: Sequence[str], n_views: int,
                                     ("n_views", int(attrs.get("n_views", -1)), n_views)):
                 if got != want:
                     raise DatasetError(f"{path}: {what} {got!r}, expected {want!r}")
+            if expect is not None:
+                diff = design.differences(design.of(attrs), expect)
+                if diff:
+                    raise DatasetError(f"{path}: made with other design settings ({diff[0]}; "
+                                       "rerun the onpolicy stages)")
             r = list(rooms).index(room_name)
             keep = []
             for i in np.flatnonzero(~arrays["all_zero"]):
@@ -776,7 +783,8 @@ def write_mixed_dataset(pool: Pool, opool: OnpolicyPool, splits_n: dict[str, np.
     phash = params_hash(cfg, seed, depth_max_m, hashes)
     attrs = {"rooms": list(pool.rooms), "levels": list(pool.levels), "n_views": pool.n_views,
              "depth_max_m": float(depth_max_m), "seed": int(seed), "params_hash": phash,
-             "split_by": cfg.split_by, "policies": list(opool.policies)}
+             "split_by": cfg.split_by, "policies": list(opool.policies),
+             **design.recorded(pool.settings)}
     keys = (*SCHEMA, *ONPOLICY_FIELDS)
     total = {s: len(splits_n[s]) + len(splits_p[s]) for s in SPLITS}
     writers = {s: _SplitWriter(out_dir, s, total[s], cfg, attrs, keys) for s in SPLITS}
@@ -859,12 +867,15 @@ def make_mixed_manifest(pool: Pool, opool: OnpolicyPool, splits_n: dict[str, np.
 def build_mixed_dataset(samples_dir: str | Path, onpolicy_dir: str | Path,
                         out_dir: str | Path, cfg: DatasetConfig, share: float, seed: int,
                         depth_max_m: float, exclude_rooms: Sequence[str] = (),
-                        progress: bool = False) -> dict:
+                        progress: bool = False, expect: dict | None = None) -> dict:
     """The dataset of the training rooms' neighbourhood samples mixed with an on-policy
     aggregate's samples (``onpolicy.share``): gather both -> ``mixed_splits`` -> write.
-    ``exclude_rooms``: the exploration and unseen rooms, refused in either pool."""
-    pool = gather(samples_dir, cfg.train_rooms, exclude_rooms)
-    opool = gather_onpolicy(onpolicy_dir, pool.rooms, pool.n_views, exclude_rooms)
+    ``exclude_rooms``: the exploration and unseen rooms, refused in either pool;
+    ``expect``: the design settings both must have been made with (None: the first
+    samples file's)."""
+    pool = gather(samples_dir, cfg.train_rooms, exclude_rooms, expect)
+    opool = gather_onpolicy(onpolicy_dir, pool.rooms, pool.n_views, exclude_rooms,
+                            pool.settings)
     splits_n, splits_p = mixed_splits(pool, opool, cfg, share, seed)
     return write_mixed_dataset(pool, opool, splits_n, splits_p, out_dir, cfg, share, seed,
                                depth_max_m, progress)

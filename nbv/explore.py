@@ -234,13 +234,15 @@ def run_episode(room: ExploreRoom, strategy: Strategy, start: int, steps: int, s
                 labeller: OracleDepth | None = None) -> Episode:
     """One run of ``strategy`` from view ``start`` under the revisit rule ``revisits``
     (module docstring). ``check`` compares the fast utility map with the dataset's at
-    the first and last decision. ``labeller``: the OracleDepth2 that computes the
-    diagnostic gains (a fresh one when None; OracleDepth2's own runs reuse their
-    scores, which are those gains)."""
+    the first and last decision. ``labeller``: the OracleDepthK that computes the
+    diagnostic gains ``od2_gains`` (None: a fresh OracleDepth2; the on-policy stages
+    pass the samples' K); a run of that oracle itself reuses its scores, which are
+    those gains."""
     check_start(room, start)
     check_revisits(revisits)
     strategy.reset(room, start, seed)
-    own = _is_od2(strategy)
+    own = _is_od2(strategy) if labeller is None else (
+        isinstance(strategy, OracleDepth) and strategy.k == labeller.k)
     if not own:
         labeller = labeller if labeller is not None else OracleDepth(2)
         labeller.reset(room, start, seed)

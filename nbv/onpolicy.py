@@ -92,7 +92,7 @@ def label_state(room: ExploreRoom, gains: np.ndarray, state: np.ndarray, view: i
     umap = utility_map(state, room.grid, room.graph.T_world_cam[view], room.depth_max_m,
                       room.geometry)
     return {"gains": gains, "label": label, "n_tied": n_tied, "all_zero": all_zero,
-            "utility_map": umap, "utility": utility_input(umap)}
+            "utility_map": umap, "utility": utility_input(umap, room.input_size)}
 
 
 _ROW_KEYS = tuple(ONPOLICY_KEYS)
@@ -110,7 +110,7 @@ def revisit_count(views) -> int:
 def _collect_start(shared: dict, start: int) -> tuple[dict[str, list], list[dict]]:
     """The new states of every policy's run from ``start`` (rows) and per-policy counts."""
     room: ExploreRoom = shared["room"]
-    oracle = OracleDepth(2)  # the runs' labeller (reset by each run)
+    oracle = OracleDepth(shared["lookahead"])  # the runs' labeller (reset by each run)
     rows: dict[str, list] = {k: [] for k in _ROW_KEYS}
     seen: dict[tuple[int, bytes], int] = {}
     stats = []
@@ -150,20 +150,23 @@ def _collect_start(shared: dict, start: int) -> tuple[dict[str, list], list[dict
 
 def collect_room(room: ExploreRoom, policies: list[Strategy], names: list[str], starts,
                  steps: int, seed: int, tie_break: str, jobs: int = 1,
-                 progress: bool = False, revisits: str = "allow"
+                 progress: bool = False, revisits: str = "allow", lookahead: int = 2
                  ) -> tuple[dict[str, np.ndarray], dict]:
     """Every state the policies decide in from ``starts`` under the revisit rule
     ``revisits`` (module docstring): the arrays of an on-policy samples file and a
     summary (per policy: decisions, the share of moves onto a visited view, the
     on-policy accuracy: the share of informative decisions whose own choice was the
-    OracleDepth2 label, ``nbv.explore.label_agreement``; states kept)."""
+    OracleDepth2 label, ``nbv.explore.label_agreement``; states kept). ``lookahead``:
+    K of the labels (``samples.lookahead``; the paper's OracleDepth2 = 2): the states'
+    gains are OracleDepthK's, and so is the agreement."""
     from tqdm import tqdm
 
     for s in starts:
         check_start(room, int(s))
     starts = [int(s) for s in starts]
     shared = {"room": room, "policies": policies, "names": names, "steps": steps,
-              "seed": seed, "tie_break": tie_break, "revisits": revisits}
+              "seed": seed, "tie_break": tie_break, "revisits": revisits,
+              "lookahead": int(lookahead)}
     with tqdm(total=len(starts), desc=f"on-policy {room.name}", unit="start",
               disable=not progress, mininterval=1.0) as bar:
         parts = map_chunks(_collect_start, shared, starts, jobs, progress=lambda i: bar.update(1))
@@ -216,21 +219,16 @@ def collect_round(round_name: str, previous_dir: str | Path, models_dir: str | P
 
     Raises ConfigError naming ``onpolicy.rooms`` for an exploration, unseen or
     non-training room, ``onpolicy.rounds`` for an unknown round or a previous aggregate
-    that is not the rounds before it, the ``samples`` design setting that differs from the
-    paper's (the on-policy labels are OracleDepth2 on the default map), and the errors
-    of the rooms' inputs.
+    that is not the rounds before it, and the errors of the rooms' inputs. The states
+    are labelled with the samples' design settings (``samples.lookahead`` K: the
+    OracleDepthK gains; the utility map's field of view and step; the input size),
+    which the file records as a samples file does (``nbv.design``).
     """
     cfg, base = params.onpolicy, params.base
     rooms = params.onpolicy_rooms
     check_onpolicy_rooms(rooms, params.explore.rooms, params.unseen_rooms,
                          params.dataset.train_rooms)
     data_settings = design.data_settings(params.samples)
-    changed = design.recorded(data_settings)
-    if changed:
-        name = next(iter(changed))
-        raise ConfigError(f"{design.KEYS[name]}: the on-policy stages label states with "
-                          f"the paper's design only ({design.IMPLIED[name]}, not "
-                          f"{changed[name]}); run this ablation without on-policy rounds")
     if round_name not in cfg.rounds:
         raise ConfigError(f"onpolicy.rounds: no round {round_name!r} "
                           f"(rounds: {list(cfg.rounds)})")
@@ -263,14 +261,16 @@ def collect_round(round_name: str, previous_dir: str | Path, models_dir: str | P
                          progress=progress)
         starts = round_starts(room.n_views, cfg.starts, base.seed, room_name, round_name)
         arrays, s = collect_room(room, strategies, labels, starts, cfg.steps, base.seed,
-                                 params.samples.tie_break, cfg.jobs, progress, cfg.revisits)
+                                 params.samples.tie_break, cfg.jobs, progress, cfg.revisits,
+                                 params.samples.lookahead)
         rel = f"{round_name}/{room_name}/{ONPOLICY_FILE}"
         write_onpolicy(out_dir / rel, arrays, {
             "room": room_name, "round": round_name, "policies": labels, "seed": base.seed,
             "steps": cfg.steps, "revisits": cfg.revisits, "n_views": room.n_views,
             "depth_max_m": base.depth_max_m,
             "tie_break": params.samples.tie_break,
-            "params_hash": section_hash(cfg) + section_hash(base)})
+            "params_hash": section_hash(cfg) + section_hash(base),
+            **design.recorded(data_settings)})
         files[room_name] = rel
         summary["rooms"][room_name] = s
         del room

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import time
 
+from nbv import design
 from nbv.config import ConfigError, load_params
 from nbv.dataset import DatasetError, build_mixed_dataset
 from nbv.io import atomic_dir, write_json
@@ -29,7 +30,8 @@ def main(argv=None) -> None:
         with atomic_dir(args.out) as tmp:
             manifest = build_mixed_dataset(args.samples, args.onpolicy, tmp, cfg,
                                            params.onpolicy.share, base.seed, base.depth_max_m,
-                                           exclude_rooms=held_out, progress=True)
+                                           exclude_rooms=held_out, progress=True,
+                                           expect=design.data_settings(params.samples))
     write_json(args.manifest, manifest)
     for s in SPLITS:
         c = manifest["onpolicy"]["counts"][s]

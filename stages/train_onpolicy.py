@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import sys
 
+from nbv import design
 from nbv.checkpoint import model_seed
 from nbv.config import load_params
 from nbv.inputs import open_split
@@ -29,10 +30,12 @@ def main(argv=None) -> None:
     if cfg.num_threads:
         torch.set_num_threads(cfg.num_threads)
     with exit_on(ValueError, OSError):  # ConfigError and shard errors included
-        train = open_split(args.dataset, "train", model, params.base.depth_max_m)
-        val = open_split(args.dataset, "val", model, params.base.depth_max_m)
+        settings = design.data_settings(params.samples)
+        train, val = (open_split(args.dataset, split, model, params.base.depth_max_m,
+                                 settings, cfg.partition) for split in ("train", "val"))
         with atomic_dir(args.out) as tmp:
-            m = train_model(model, train, val, cfg, tmp / model, model_seed(params.base.seed, model))
+            m = train_model(model, train, val, cfg, tmp / model, model_seed(params.base.seed, model),
+                            data_settings=settings)
     print(f"{model} ({args.round}): best epoch {m['best_epoch']}/{m['epochs']}, val acc "
           f"{m['val_acc']:.3f} ({m['n_train']} train / {m['n_val']} val samples, "
           f"{m['train_samples_per_s']:.0f} samples/s, {m['seconds']:.0f} s) -> {args.out}")

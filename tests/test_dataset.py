@@ -7,6 +7,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from nbv import design
 from nbv.config import ConfigError, from_dict
 from nbv.dataset import (
     DatasetConfig,
@@ -485,6 +486,29 @@ def test_mixed_refuses_held_out_rooms_and_sample_split(tmp_path, mixed):
     cfg = params_section("dataset", train_rooms=list(ROOMS), split_by="sample")
     with pytest.raises(ConfigError, match="dataset.split_by: 'sample'"):
         build_mixed_dataset(samples, onpolicy, tmp_path / "x", cfg, 0.5, 2020, 5.5)
+
+
+def test_mixed_refuses_onpolicy_samples_of_other_design_settings(tmp_path, mixed):
+    """An on-policy file labelled with another look-ahead than the samples' is refused
+    naming the file and the parameter (the files record it as samples files do)."""
+    import h5py
+
+    from nbv.dataset import build_mixed_dataset, gather_onpolicy
+
+    samples, onpolicy, _, _ = mixed
+    bad = tmp_path / "bad"
+    shutil.copytree(onpolicy, bad)
+    path = bad / "r1" / "room_a" / "onpolicy.h5"
+    with h5py.File(path, "a") as f:
+        f.attrs["lookahead"] = 3
+    cfg = params_section("dataset", train_rooms=list(ROOMS), split_by="view")
+    with pytest.raises(DatasetError, match=r"room_a/onpolicy.h5: made with other design "
+                                           r"settings \(samples.lookahead: 3 in the file, 2"):
+        build_mixed_dataset(samples, bad, tmp_path / "x", cfg, 0.5, 2020, 5.5)
+    assert not (tmp_path / "x").exists()
+    gather_onpolicy(bad, ROOMS, 12)  # no expectation: not checked
+    with pytest.raises(DatasetError, match="samples.lookahead"):
+        gather_onpolicy(bad, ROOMS, 12, expect=design.of({}))
 
 
 def test_mixed_rounds_aggregate_without_repeating_a_state(tmp_path, mixed):

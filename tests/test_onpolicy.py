@@ -242,16 +242,26 @@ def test_the_round_refuses_held_out_rooms_itself(tmp_path, params):
     assert not (tmp_path / "o").exists()
 
 
-@pytest.mark.parametrize("change,key", [({"lookahead": 3}, "samples.lookahead"),
-                                        ({"map_step_deg": 1.8}, "samples.map_step_deg")])
-def test_the_round_refuses_a_design_ablation(tmp_path, params, change, key):
-    """The on-policy labels are the paper's (OracleDepth2 on the default map): an
-    ablation of the samples' design is refused naming its key, before any file."""
-    bad = dataclasses.replace(params, samples=dataclasses.replace(params.samples, **change))
-    with pytest.raises(ConfigError, match=f"^{key}: the on-policy stages"):
-        collect_round("r1", tmp_path, tmp_path, tmp_path, tmp_path, tmp_path, tmp_path / "o",
-                      bad)
-    assert not (tmp_path / "o").exists()
+def test_states_are_labelled_with_the_samples_lookahead(fx, models_dir, params):
+    """``samples.lookahead: 3`` (an ablation): the runs' states carry OracleDepth3's
+    gains and label, recomputed from scratch from each state's mask, and not
+    OracleDepth2's (so the look-ahead reached the labels)."""
+    strategies, _ = build_strategies(["OracleDepth2"], params.explore, models_dir)
+    starts = round_starts(fx["room"].n_views, 1, SEED, "room_000", "r1")
+    a, _ = collect_room(fx["room"], strategies, ["OracleDepth2"], starts, 6, SEED, "first",
+                        lookahead=3)
+    g, differs = fx["graph"], 0
+    for i in range(len(a["view"])):
+        v = int(a["view"][i])
+        history = [int(x) for x in unpack_views(a["visited"][i], fx["room"].n_views) if x != v]
+        args = (fx["depth"], g.T_world_cam, fx["camera"], fx["grid"], fx["sphere"], g.move, v,
+                history, 5.5, 1)
+        _, k3 = reference_sample(*args, 3, DEFAULT_MAP)
+        _, k2 = reference_sample(*args, 2, DEFAULT_MAP)
+        np.testing.assert_array_equal(a["gains"][i], k3, err_msg=f"row {i}")
+        assert a["label"][i] == label_from_gains(k3, "first")[0]
+        differs += not np.array_equal(k2, k3)
+    assert len(a["view"]) == 6 and differs >= 3
 
 
 # --------------------------------------------------------------------------- #
