@@ -1,0 +1,125 @@
+"""Split-protocol benchmark: the classification figures of the CNN models under each
+``dataset.split_by`` (issue 15), from the samples a reproduced pipeline already holds.
+
+For each protocol of ``--split-by`` (default: sample and view) it runs, in a scratch
+folder and in this order, the ``dataset`` stage with that ``split_by``, the ``train``
+stage of every CNN model of ``train.models`` and the ``evaluate`` stage (test split
+and the unseen rooms), each as ``python -m stages.<stage>`` with the project's
+``params.yaml`` otherwise unchanged, and times each stage. ``--reuse-view`` takes the
+``view`` figures from the reproduced pipeline's ``eval/classification/metrics.json`` and
+``metrics/dataset.json`` instead of recomputing them (their stage times are not known
+then).
+
+Writes ``--out``/``protocols.md`` (per model and protocol: average F1 on the test
+split and on the unseen rooms, the paper's figure beside them; the stages' wall
+times) and ends with one line of JSON: {"f1": {protocol: {model: {"test", "unseen"}}},
+"seconds": {protocol: {"dataset", "train", "evaluate"}}, "load_avg_1min"}.
+
+    .venv/bin/python bench/protocols.py [--split-by sample view] [--reuse-view]
+                                        [--samples data/samples] [--out eval/protocols]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+ENV = {**os.environ, "NUMBA_THREADING_LAYER": "omp", "PYTHONPATH": str(ROOT)}
+
+from nbv.evaluate import PAPER_TABLE1  # noqa: E402
+from nbv.names import CNN_MODELS  # noqa: E402
+
+
+def stage(name: str, *args: str) -> float:
+    t0 = time.perf_counter()
+    out = subprocess.run([sys.executable, "-m", f"stages.{name}", *args], cwd=ROOT, env=ENV,
+                         capture_output=True, text=True)
+    if out.returncode:
+        raise SystemExit(f"stages.{name} {' '.join(args)} failed:\n{out.stdout[-3000:]}\n"
+                         f"{out.stderr[-3000:]}")
+    return time.perf_counter() - t0
+
+
+def figures(metrics: dict, models) -> dict:
+    """{model: {"test": F1, "unseen": F1 or None}} from evaluate's metrics.json."""
+    unseen = (metrics.get("unseen") or {}).get("models", {})
+    return {m: {"test": (metrics["test"].get(m) or {}).get("f1"),
+                "unseen": (unseen.get(m) or {}).get("f1")} for m in models}
+
+
+def run_protocol(split_by: str, samples: Path, work: Path, models) -> tuple[dict, dict]:
+    raw = yaml.safe_load((ROOT / "params.yaml").read_text())
+    raw["dataset"]["split_by"] = split_by
+    params = work / "params.yaml"
+    params.write_text(yaml.safe_dump(raw, sort_keys=False))
+    p = ["--params", str(params)]
+    sec = {"dataset": stage("dataset", *p, "--samples", str(samples), "--out",
+                            str(work / "dataset"), "--manifest", str(work / "dataset.json"))}
+    sec["train"] = 0.0
+    for m in models:
+        sec["train"] += stage("train", *p, "--model", m, "--dataset", str(work / "dataset"),
+                              "--out", str(work / "models" / m))
+        print(f"{split_by}: {m} trained ({sec['train']:.0f} s so far)", flush=True)
+    sec["evaluate"] = stage("evaluate", *p, "--models-dir", str(work / "models"), "--dataset",
+                            str(work / "dataset"), "--samples", str(samples), "--out",
+                            str(work / "eval"))
+    metrics = json.loads((work / "eval" / "metrics.json").read_text())
+    return figures(metrics, models), {k: round(v, 1) for k, v in sec.items()}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--split-by", nargs="+", default=["sample", "view"],
+                    choices=["sample", "view", "room"])
+    ap.add_argument("--reuse-view", action="store_true")
+    ap.add_argument("--samples", type=Path, default=ROOT / "data" / "samples")
+    ap.add_argument("--out", type=Path, default=ROOT / "eval" / "protocols")
+    args = ap.parse_args()
+    raw = yaml.safe_load((ROOT / "params.yaml").read_text())
+    models = [m for m in raw["train"]["models"] if m in CNN_MODELS]
+    load0 = os.getloadavg()[0]
+    f1, seconds = {}, {}
+    paper = {m: PAPER_TABLE1[m][-1] if m in PAPER_TABLE1 else None for m in models}
+    for split_by in args.split_by:
+        if split_by == "view" and args.reuse_view:
+            metrics = json.loads((ROOT / "eval" / "classification" / "metrics.json").read_text())
+            f1["view"], seconds["view"] = figures(metrics, models), None
+            continue
+        with tempfile.TemporaryDirectory(prefix=f"nbv-protocol-{split_by}-") as tmp:
+            f1[split_by], seconds[split_by] = run_protocol(split_by, args.samples, Path(tmp),
+                                                          models)
+    cols = list(f1)
+    lines = ["| model | " + " | ".join(f"split_by {c}: test F1 | split_by {c}: unseen-room F1"
+                                      for c in cols) + " | paper |",
+             "|---" * (2 * len(cols) + 2) + "|"]
+
+    def fmt(x):
+        return "-" if x is None else f"{x:.3f}"
+
+    for m in models:
+        lines.append(f"| {m} | " + " | ".join(f"{fmt(f1[c][m]['test'])} | "
+                                              f"{fmt(f1[c][m]['unseen'])}" for c in cols)
+                     + f" | {fmt(paper.get(m))} |")
+    lines += ["", "| stage | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
+    for st in ("dataset", "train", "evaluate"):
+        lines.append(f"| {st} (s) | " + " | ".join(
+            "-" if seconds[c] is None else f"{seconds[c][st]:.0f}" for c in cols) + " |")
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "protocols.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    print(json.dumps({"f1": f1, "seconds": seconds,
+                      "load_avg_1min": [round(load0, 2), round(os.getloadavg()[0], 2)]}))
+
+
+if __name__ == "__main__":
+    main()
