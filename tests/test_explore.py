@@ -91,15 +91,24 @@ def one_torch_thread():
     torch.set_num_threads(old)
 
 
+def small_room(name: str, params, camera) -> dict:
+    """A procedural room on the full sphere at ``camera``'s resolution, ready to explore:
+    {room, depth, graph, grid, sphere, obs, camera}."""
+    scene = build_scene(name, params)
+    g = make_view_graph(scene.centre_m)
+    depth = render_views(scene.mesh, g.T_world_cam, camera, 0.1, 5.5)
+    grid = make_grid(scene.mesh.bounds, scene.centre_m, 0.2, 5.5, camera, 0.05)
+    sphere = sphere_free_voxels(grid, scene.centre_m, 0.2, 0.05)
+    obs = observe_room(grid, depth, g.T_world_cam, camera, 5.5, 1, sphere)
+    room = make_room(name, depth, g, camera, obs, 5.5, scene.centre_m)
+    return dict(room=room, depth=depth, graph=g, grid=grid, sphere=sphere, obs=obs,
+                camera=camera)
+
+
 @pytest.fixture(scope="module")
 def fx(params, small_camera):
-    scene = build_scene("room_002", params)
-    g = make_view_graph(scene.centre_m)
-    depth = render_views(scene.mesh, g.T_world_cam, small_camera, 0.1, 5.5)
-    grid = make_grid(scene.mesh.bounds, scene.centre_m, 0.2, 5.5, small_camera, 0.05)
-    sphere = sphere_free_voxels(grid, scene.centre_m, 0.2, 0.05)
-    obs = observe_room(grid, depth, g.T_world_cam, small_camera, 5.5, 1, sphere)
-    room = make_room("room_002", depth, g, small_camera, obs, 5.5, scene.centre_m)
+    r = small_room("room_002", params, small_camera)
+    room, g, depth, obs = r["room"], r["graph"], r["depth"], r["obs"]
     ctx = RoomContext(room="room_002", obs=obs, T_world_cam=g.T_world_cam,
                       neighbours=g.neighbours, move=g.move, levels=LEVELS,
                       max_combinations=10, seed=SEED, depth_max_m=5.5, tie_break="first",

@@ -10,11 +10,9 @@ import json
 
 import numpy as np
 import pytest
-import torch
 
 from nbv.config import ConfigError, Onpolicy, from_dict, load_params
 from nbv.explore import run_episode
-from nbv.explore_room import make_room
 from nbv.onpolicy import collect_room, collect_round, round_starts
 from nbv.onpolicyfile import (
     ONPOLICY_SCHEMA,
@@ -28,40 +26,20 @@ from nbv.onpolicyfile import (
     write_onpolicy,
 )
 from nbv.oracle import label_from_gains
-from nbv.render import render_views
-from nbv.room_volume import observe_room
 from nbv.samples import reference_sample, view_inputs
-from nbv.scenes import build_scene
 from nbv.strategies import Strategy, build_strategies
 from nbv.utility import DEFAULT_MAP, INPUT_SIZE, utility_input
-from nbv.views import make_view_graph
-from nbv.volume import make_grid, sphere_free_voxels
 
 from .conftest import write_params
-from .test_explore import write_random_checkpoint
+from .test_explore import one_torch_thread, small_room, write_random_checkpoint  # noqa: F401
 
 SEED = 2020
 STEPS = 24
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_torch_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
-
-
 @pytest.fixture(scope="module")
 def fx(params, small_camera):
-    scene = build_scene("room_000", params)
-    g = make_view_graph(scene.centre_m)
-    depth = render_views(scene.mesh, g.T_world_cam, small_camera, 0.1, 5.5)
-    grid = make_grid(scene.mesh.bounds, scene.centre_m, 0.2, 5.5, small_camera, 0.05)
-    sphere = sphere_free_voxels(grid, scene.centre_m, 0.2, 0.05)
-    obs = observe_room(grid, depth, g.T_world_cam, small_camera, 5.5, 1, sphere)
-    room = make_room("room_000", depth, g, small_camera, obs, 5.5, scene.centre_m)
-    return dict(room=room, depth=depth, graph=g, grid=grid, sphere=sphere, camera=small_camera)
+    return small_room("room_000", params, small_camera)
 
 
 @pytest.fixture(scope="module")
