@@ -128,7 +128,8 @@ explore:                     # the exploration benchmark (docs/exploration.md)
   approach_ratio: 0.9        # findings: "approaches OracleDepth2" = at least 90% of its final
   jobs: 1                    # worker processes over (room, start) runs; 1 = in-process
   revisits: allow            # allow (the paper's protocol) | avoid: prefer moves to unvisited views
-  ours: CNN5D@r1             # quality metrics: our model vs CNN5D; null = best learned but CNN5D
+  ours: null                 # quality metrics: our model vs CNN5D; null = the best on-policy
+                             # model (<model>@<round>) that ran, else the best learned but CNN5D
 
 onpolicy:                    # training states from the policies' own runs (DAgger; README)
   rooms: null                # null = dataset.train_rooms; never an exploration or unseen room

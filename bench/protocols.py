@@ -17,6 +17,7 @@ times) and ends with one line of JSON: {"f1": {protocol: {model: {"test", "unsee
 
     .venv/bin/python bench/protocols.py [--split-by sample view] [--reuse-view]
                                         [--samples data/samples] [--out eval/protocols]
+                                        [--models CNNDepth CNN2D ...] [--num-threads 1]
 """
 
 from __future__ import annotations
@@ -57,9 +58,13 @@ def figures(metrics: dict, models) -> dict:
                 "unseen": (unseen.get(m) or {}).get("f1")} for m in models}
 
 
-def run_protocol(split_by: str, samples: Path, work: Path, models) -> tuple[dict, dict]:
+def run_protocol(split_by: str, samples: Path, work: Path, models, num_threads=None
+                 ) -> tuple[dict, dict]:
     raw = yaml.safe_load((ROOT / "params.yaml").read_text())
     raw["dataset"]["split_by"] = split_by
+    raw["train"]["models"] = list(models)
+    if num_threads is not None:
+        raw["train"]["num_threads"] = raw["evaluate"]["num_threads"] = num_threads
     params = work / "params.yaml"
     params.write_text(yaml.safe_dump(raw, sort_keys=False))
     p = ["--params", str(params)]
@@ -84,9 +89,14 @@ def main() -> None:
     ap.add_argument("--reuse-view", action="store_true")
     ap.add_argument("--samples", type=Path, default=ROOT / "data" / "samples")
     ap.add_argument("--out", type=Path, default=ROOT / "eval" / "protocols")
+    ap.add_argument("--models", nargs="+", default=None,
+                    help="CNN models to train (default: those of train.models)")
+    ap.add_argument("--num-threads", type=int, default=None,
+                    help="train/evaluate.num_threads (default: params.yaml's); 1 lets the "
+                         "benchmark share two cores with another job")
     args = ap.parse_args()
     raw = yaml.safe_load((ROOT / "params.yaml").read_text())
-    models = [m for m in raw["train"]["models"] if m in CNN_MODELS]
+    models = args.models or [m for m in raw["train"]["models"] if m in CNN_MODELS]
     load0 = os.getloadavg()[0]
     f1, seconds = {}, {}
     paper = {m: PAPER_TABLE1[m][-1] if m in PAPER_TABLE1 else None for m in models}
@@ -97,7 +107,7 @@ def main() -> None:
             continue
         with tempfile.TemporaryDirectory(prefix=f"nbv-protocol-{split_by}-") as tmp:
             f1[split_by], seconds[split_by] = run_protocol(split_by, args.samples, Path(tmp),
-                                                          models)
+                                                          models, args.num_threads)
     cols = list(f1)
     lines = ["| model | " + " | ".join(f"split_by {c}: test F1 | split_by {c}: unseen-room F1"
                                       for c in cols) + " | paper |",

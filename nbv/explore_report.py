@@ -49,7 +49,7 @@ from .explore import (
     paired_difference,
 )
 from .io import pyplot, save_png
-from .names import MODEL_INPUTS, is_learned
+from .names import MODEL_INPUTS, is_learned, split_round
 from .oracle import label_from_gains
 
 # The paper's Table 3 (seconds per decision, desktop Core i7, utility map included).
@@ -174,10 +174,15 @@ def diagnostics(s: StrategySummary) -> dict:
 
 def pick_ours(summaries: dict[str, StrategySummary], ours: str | None) -> tuple[str | None, str]:
     """(our model, how it was chosen): ``explore.ours`` when set (even when it was
-    skipped), else the learned model other than CNN5D with the highest mean final
-    coverage (ties: the first in ``explore.strategies`` order); None when there is none."""
+    skipped), else the on-policy model (``<model>@<round>``) with the highest mean final
+    coverage, else the learned model other than CNN5D with the highest (ties: the first
+    in ``explore.strategies`` order); None when there is none."""
     if ours is not None:
         return ours, "explore.ours"
+    onpolicy = [n for n in summaries if is_learned(n) and split_round(n)[1] is not None]
+    if onpolicy:
+        return (max(onpolicy, key=lambda n: summaries[n].final_mean),
+                "best mean final coverage of the on-policy models (explore.ours: null)")
     learned = [n for n in summaries if is_learned(n) and n != BASELINE]
     if not learned:
         return None, "no learned model other than CNN5D ran"

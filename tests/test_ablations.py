@@ -20,9 +20,17 @@ from .tiny_project import run
 
 pytestmark = pytest.mark.slow
 
-SAMPLES_READERS = ["dataset", "evaluate", "explore", "samples@morse", "samples@room_000",
-                   "train@CNN2D", "train@CNN5D"]
-PARTITION_READERS = ["evaluate", "explore", "train@CNN2D", "train@CNN5D"]
+SAMPLES_READERS = sorted(["dataset", "evaluate", "explore", "samples@morse", "samples@room_000",
+                          "train@CNN2D", "train@CNN5D", "onpolicy@r1", "dataset_onpolicy@r1",
+                          "train_onpolicy@r1"])
+PARTITION_READERS = sorted(["evaluate", "explore", "train@CNN2D", "train@CNN5D", "onpolicy@r1",
+                            "train_onpolicy@r1"])
+# what a retrained CNN5D reruns of the on-policy round (its runs, mix and model)
+ONPOLICY_AFTER_CNN5D = ["onpolicy_start", "onpolicy@r1", "dataset_onpolicy@r1",
+                        "train_onpolicy@r1"]
+# what new samples rerun: every stage that reads them, CNN5D only trained (the recipe)
+AFTER_SAMPLES = sorted(["compare", "dataset", "evaluate", "explore", "samples@morse",
+                        "samples@room_000", "train@CNN5D", *ONPOLICY_AFTER_CNN5D])
 # key: (a non-default value, the stages whose params list the key)
 CHANGES = {
     "samples.map_fov_deg": ([82.8, 72.0], SAMPLES_READERS),
@@ -115,9 +123,9 @@ def _experiments(show) -> dict:
 
 def test_recipe_reruns_exactly_the_readers_never_render(recipe):
     _, runs, _ = recipe
-    after_samples = sorted(["compare", *SAMPLES_READERS[:5], "train@CNN5D"])
-    want = {"fov-one-step": after_samples,
-            "partition-halves": ["compare", "evaluate", "explore", "train@CNN5D"]}
+    want = {"fov-one-step": AFTER_SAMPLES,
+            "partition-halves": sorted(["compare", "evaluate", "explore", "train@CNN5D",
+                                        *ONPOLICY_AFTER_CNN5D])}
     assert {n: r["ran"] for n, r in runs["experiments"].items()} == want
     assert all(r["seconds"] > 0 for r in runs["experiments"].values()) and runs["queue_s"] > 0
 
@@ -185,7 +193,7 @@ def test_exp_run_set_param_is_listed_with_its_metrics(tiny, recipe):
                "-S", "samples.map_step_deg=1.8", "-S", "samples.input_size=32",
                "-S", "train.models=[CNN5D]", "-S", "explore.strategies=[BaseGain,CNN5D]"],
               tiny).stdout
-    assert sorted(RAN.findall(out)) == sorted(["compare", *SAMPLES_READERS[:5], "train@CNN5D"])
+    assert sorted(RAN.findall(out)) == AFTER_SAMPLES
     after, attrs = read_samples(path, ["label", "utility_map", "utility", "depth"])
     assert after["utility_map"].shape[1:] == (55, 60) and after["utility"].shape[1:] == (32, 32)
     assert after["depth"].shape[1:] == (32, 32)

@@ -518,6 +518,21 @@ def test_an_onpolicy_rounds_model_is_a_strategy(fx, models_dir, tmp_path):
     assert "r2/CNN5D/model.pt: checkpoint not found" in skipped["CNN5D@r2"]
 
 
+def test_ours_by_default_is_the_onpolicy_model():
+    """``explore.ours: null``: the best on-policy model when one ran (even when a
+    paper-recipe model did better), else the best learned model other than CNN5D."""
+    from types import SimpleNamespace as NS
+
+    from nbv.explore_report import pick_ours
+
+    s = {"CNN2D": NS(final_mean=0.9), "CNN5D": NS(final_mean=0.8),
+         "CNN5D@r1": NS(final_mean=0.7), "CNN5D@r2": NS(final_mean=0.75), "BaseGain": NS(final_mean=1)}
+    assert pick_ours(s, None)[0] == "CNN5D@r2" and "on-policy" in pick_ours(s, None)[1]
+    del s["CNN5D@r1"], s["CNN5D@r2"]
+    assert pick_ours(s, None)[0] == "CNN2D"
+    assert pick_ours(s, "CNN5D@r1") == ("CNN5D@r1", "explore.ours")
+
+
 def test_missing_and_skipped_models_are_skipped(tmp_path, models_dir):
     names = ("Random", "CNN2D", "MLP2D", "CombGain")
     strategies, skipped = build_strategies(names, explore_cfg(), tmp_path)

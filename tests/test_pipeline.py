@@ -54,7 +54,9 @@ def project(tmp_path_factory):
     p["rooms"] = ["room_000", "morse"]
     p["scenes"]["procedural_rooms"] = {"room_000": {"seed": 0, "shape": "rect"}}
     p["dataset"]["train_rooms"] = ["room_000"]
-    p["explore"].update(rooms=["morse"], starts=[0, 7], steps=20, early_step=5)
+    p["explore"].update(rooms=["morse"], starts=[0, 7], steps=20, early_step=5,
+                        strategies=[s.replace("CNN5D@", "CNN2D@")
+                                    for s in p["explore"]["strategies"]])
     p["train"].update(models=["CNN2D", "MLP5D"], epochs=1, max_train_samples=200,
                       max_val_samples=100)
     p["onpolicy"].update(first_policies=["OracleDepth2", "CNN2D"], model="CNN2D", starts=6,

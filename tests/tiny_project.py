@@ -25,7 +25,7 @@ ENV = {**os.environ, "PATH": f"{os.path.dirname(sys.executable)}:{os.environ['PA
        "GIT_COMMITTER_NAME": "tiny", "GIT_COMMITTER_EMAIL": "t@t"}
 MODELS = ["CNN2D", "CNN5D"]
 STRATEGIES = ["BaseGain", "BaseGainRec", "OracleDepth", "OracleDepth2", "OracleDepth3",
-              "CNN2D", "CNN5D"]
+              "CNN2D", "CNN5D", "CNN5D@r1"]
 
 
 def run(cmd, cwd, check: bool = True) -> subprocess.CompletedProcess:
@@ -47,6 +47,7 @@ def tiny_params(raw: dict, models=MODELS, strategies=STRATEGIES) -> dict:
                           strategies=list(strategies))
     raw["train"].update(models=list(models), epochs=1, max_train_samples=200,
                         max_val_samples=100)
+    raw["onpolicy"].update(starts=4, steps=20)
     return raw
 
 
