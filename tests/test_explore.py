@@ -567,7 +567,9 @@ def test_bad_explore_parameters_name_the_key(change, message):
 def test_explore_defaults_match_params_and_model_names(params):
     assert params.explore.starts == (32, 43, 140, 144, 45) and params.explore.steps == 150
     assert params.explore.revisits == "allow"  # the paper's protocol
-    assert set(params.explore.strategies) == set(HANDCRAFTED_STRATEGIES) | set(MODEL_INPUTS)
+    rounds = {f"{params.onpolicy.model}@{r}" for r in params.onpolicy.rounds}
+    assert set(params.explore.strategies) == (set(HANDCRAFTED_STRATEGIES) | set(MODEL_INPUTS)
+                                              | rounds)  # every round's on-policy model too
 
 
 def test_report_files(fx, tmp_path):
