@@ -8,10 +8,15 @@ with the cube around the capture centre that any sensor ray can reach. States:
 Integrating a depth frame walks, for every integrated pixel (rows and columns 0, s,
 2s, ... with s = ``pixel_stride``), the ray from the camera centre with an exact
 voxel traversal (Amanatides & Woo). The ray parameter is z-depth (camera-frame
-direction with z = 1), so a pixel with depth d visits the voxels entered before
-t = d: those are free, except the voxel holding the measured point, which is
-occupied. A pixel with no return (0) is free up to the plane z = ``depth_max_m``
-and marks nothing occupied. The voxels whose centres lie within
+direction with z = 1). A pixel with depth d is walked up to its **backed-off
+point**, ``HIT_BACKOFF_M`` (0.1 mm) before the measured point along the ray
+(t_b = d - HIT_BACKOFF_M / |direction|, ``ray_ends``): the voxels entered before t_b
+are free, except the voxel holding the backed-off point, which is occupied. The
+back-off is the rule "Surfaces on voxel faces" of docs/method.md section 5: a surface
+lying exactly on a face of the lattice (as CAD-made floors and walls do) puts every
+hit in the voxel on the side the ray came from, instead of splitting its hits
+between the two layers by float rounding. A pixel with no return (0) is free up to
+the plane z = ``depth_max_m`` and marks nothing occupied. The voxels whose centres lie within
 ``sphere_radius_m + 0.05`` of the capture centre are free from the start.
 
 Fusion is the **union rule**, not OctoMap's log-odds: a voxel that any frame saw as
@@ -37,6 +42,14 @@ import numpy as np
 from .camera import Camera
 
 UNKNOWN, FREE, OCCUPIED = np.uint8(0), np.uint8(1), np.uint8(2)
+
+HIT_BACKOFF_M = 1e-4
+"""The occupied voxel of a return holds the point this far (metres) before the measured
+point along the ray, not the measured point (docs/method.md section 5, "Surfaces on
+voxel faces"). Far below the voxel size and far above float32 depth rounding at 5.5 m
+(about 0.5 um) and pyrender's depth-buffer error (under 20 um): a surface on a lattice
+face seen from one side occupies the one layer on that side. Every traversal that
+places a hit takes its ray ends from ``ray_ends``."""
 
 
 class VolumeError(ValueError):
@@ -148,6 +161,21 @@ def frame_rays(depth_m: np.ndarray, T_world_cam: np.ndarray, camera: Camera,
     return np.asarray(T_world_cam)[:3, 3].astype(np.float64), d_cam @ R.T, depth
 
 
+def ray_ends(dirs: np.ndarray, depth_m: np.ndarray, depth_max_m: float) -> np.ndarray:
+    """(R,) float64 ray parameter (z-depth) at which each integrated ray's walk ends.
+
+    A return (depth d > 0) ends at its backed-off point, ``HIT_BACKOFF_M`` before the
+    measured point along the ray: t = d - HIT_BACKOFF_M / |dirs[r]|; the voxel holding
+    o + t dirs[r] is the occupied one. A ray without a return (0) ends at the plane
+    z = ``depth_max_m``. The one place the back-off is applied: the numba kernels and
+    the numpy reference (and so samples, exploration and Count) all walk these ends.
+    """
+    dirs = np.asarray(dirs, dtype=np.float64)
+    depth = np.asarray(depth_m, dtype=np.float64)
+    norm = np.sqrt(np.einsum("ij,ij->i", dirs, dirs))
+    return np.where(depth > 0, depth - HIT_BACKOFF_M / norm, float(depth_max_m))
+
+
 # --------------------------------------------------------------------------- #
 # numba kernels
 # --------------------------------------------------------------------------- #
@@ -222,13 +250,11 @@ def _hit_voxel(o, d, t, origin, shape, inv_v):
 
 
 @numba.njit(cache=True, nogil=True)
-def _integrate_kernel(state, o, dirs, depth, depth_max, origin, shape, inv_v, buf):
+def _integrate_kernel(state, o, dirs, depth, t_ends, origin, shape, inv_v, buf):
     for r in range(dirs.shape[0]):
         d = dirs[r]
-        z = depth[r]
-        hit = z > 0.0
-        t_end = z if hit else depth_max
-        hv = _hit_voxel(o, d, z, origin, shape, inv_v) if hit else -1
+        t_end = t_ends[r]
+        hv = _hit_voxel(o, d, t_end, origin, shape, inv_v) if depth[r] > 0.0 else -1
         n = traverse(o, d, t_end, origin, shape, inv_v, buf)
         for q in range(n):
             x = buf[q]
@@ -239,9 +265,10 @@ def _integrate_kernel(state, o, dirs, depth, depth_max, origin, shape, inv_v, bu
 
 
 @numba.njit(cache=True, nogil=True)
-def _observe_kernel(o, dirs, depth, depth_max, origin, shape, inv_v, buf, stamp_free,
+def _observe_kernel(o, dirs, depth, t_ends, origin, shape, inv_v, buf, stamp_free,
                     stamp_occ, tag, free_out, occ_out):
-    """One frame's observation as unique voxel lists; returns (n_free, n_occ).
+    """One frame's observation as unique voxel lists; returns (n_free, n_occ). Each
+    ray is walked to ``t_ends[r]`` (``ray_ends``); a return occupies the voxel there.
 
     ``stamp_*`` are scratch grids holding the last frame tag that touched a voxel.
     The free list excludes the frame's own occupied voxels.
@@ -250,10 +277,8 @@ def _observe_kernel(o, dirs, depth, depth_max, origin, shape, inv_v, buf, stamp_
     no = 0
     for r in range(dirs.shape[0]):
         d = dirs[r]
-        z = depth[r]
-        hit = z > 0.0
-        t_end = z if hit else depth_max
-        hv = _hit_voxel(o, d, z, origin, shape, inv_v) if hit else -1
+        t_end = t_ends[r]
+        hv = _hit_voxel(o, d, t_end, origin, shape, inv_v) if depth[r] > 0.0 else -1
         n = traverse(o, d, t_end, origin, shape, inv_v, buf)
         for q in range(n):
             x = buf[q]
@@ -286,8 +311,9 @@ def integrate(state: np.ndarray, grid: Grid, depth_m: np.ndarray, T_world_cam: n
     assert state.dtype == np.uint8 and state.shape == (grid.n_voxels,), state.shape
     o, dirs, depth = frame_rays(depth_m, T_world_cam, camera, pixel_stride)
     buf = np.empty(max_steps(grid, depth_max_m, max_ray_length(camera)), dtype=np.int64)
-    _integrate_kernel(state, o, dirs, depth, float(depth_max_m), grid.origin_index,
-                      np.array(grid.shape, dtype=np.int64), 1.0 / grid.voxel_size_m, buf)
+    _integrate_kernel(state, o, dirs, depth, ray_ends(dirs, depth, depth_max_m),
+                      grid.origin_index, np.array(grid.shape, dtype=np.int64),
+                      1.0 / grid.voxel_size_m, buf)
 
 
 # --------------------------------------------------------------------------- #
@@ -322,14 +348,15 @@ def traverse_reference(o: np.ndarray, d: np.ndarray, t_end: float, grid: Grid) -
 def integrate_reference(state: np.ndarray, grid: Grid, depth_m: np.ndarray,
                         T_world_cam: np.ndarray, camera: Camera, depth_max_m: float,
                         pixel_stride: int) -> None:
-    """The same as ``integrate``, one ray at a time in numpy (slow; for tests)."""
+    """The same as ``integrate``, one ray at a time in numpy (slow; for tests): each ray
+    walked to its end of ``ray_ends``, a return occupying the voxel there."""
     o, dirs, depth = frame_rays(depth_m, T_world_cam, camera, pixel_stride)
-    for d, z in zip(dirs, depth):
-        hit = z > 0
-        voxels = traverse_reference(o, d, z if hit else depth_max_m, grid)
+    inv_v = 1.0 / grid.voxel_size_m
+    for d, z, t_end in zip(dirs, depth, ray_ends(dirs, depth, depth_max_m)):
+        voxels = traverse_reference(o, d, t_end, grid)
         hv = -1
-        if hit:
-            cell = np.floor((o + z * d) / grid.voxel_size_m).astype(np.int64) - grid.origin_index
+        if z > 0:
+            cell = np.floor((o + t_end * d) * inv_v).astype(np.int64) - grid.origin_index
             if np.all((cell >= 0) & (cell < np.array(grid.shape))):
                 hv = int(grid.flat(cell[None])[0])
         free = voxels[(voxels != hv) & (state[voxels] != OCCUPIED)]
@@ -415,8 +442,9 @@ def observe_lists(grid: Grid, depth_m: np.ndarray, T_world_cam: np.ndarray, came
     for tag, f in enumerate(tqdm(frames, desc="observe frames", unit="frame",
                                  disable=not progress, mininterval=1.0), start=1):
         o, dirs, depth = frame_rays(depth_m[f], T_world_cam[f], camera, pixel_stride)
-        nf, no = _observe_kernel(o, dirs, depth, float(depth_max_m), grid.origin_index, shape,
-                                 inv_v, buf, stamp_free, stamp_occ, tag, free_out, occ_out)
+        nf, no = _observe_kernel(o, dirs, depth, ray_ends(dirs, depth, depth_max_m),
+                                 grid.origin_index, shape, inv_v, buf, stamp_free, stamp_occ,
+                                 tag, free_out, occ_out)
         free_lists.append(np.sort(free_out[:nf]).astype(np.int32))
         occ_lists.append(np.sort(occ_out[:no]).astype(np.int32))
     return free_lists, occ_lists
