@@ -33,7 +33,7 @@ scenes:
     room_001: {seed: 1, shape: L}
     room_002: {seed: 2, shape: auto}
     room_003: {seed: 3, shape: auto}
-    room_004: {seed: 6, shape: auto}  # seed 4 puts a wall 0.09 mm from a voxel face
+    room_004: {seed: 6, shape: auto}  # not 4: under the sub-voxel offset of earlier versions seed 4 put a wall 0.09 mm from a voxel face
     room_005: {seed: 5, shape: auto}
   mesh_rooms:                # name: {path, up_axis, unit_scale, centre_m (null = automatic),
                              # winding: auto (decided from the mesh; reversed -> flipped) | keep | flip}

@@ -56,11 +56,6 @@ from .scenefile import (  # noqa: F401  (re-exported: the scene file's names)
 # Thresholds of the automatic centre choice and the "inside geometry" test.
 _GRID_STEP_M = 0.10
 
-# Procedural rooms are generated with the floor at z = 0 and walls at round
-# coordinates, i.e. on faces of the 5 cm voxel lattice anchored at the origin, where
-# float rounding splits hits between two voxel layers. They are moved off the
-# lattice by this fixed sub-voxel offset (recorded in scene.json).
-PROCEDURAL_OFFSET_M = (0.0123, 0.0171, 0.0137)
 _MIN_HORIZONTAL_HIT_FRACTION = 0.6
 _MAX_BACKFACE_FRACTION = 0.5
 _PROBE_DIRS = 64
@@ -346,12 +341,11 @@ def build_scene(name: str, params: DataParams, root: str | Path = ".") -> Scene:
         seed = procedural_seed(base.seed, room.seed)
         gen = generate_room(seed, params.scenes.procedural, room.shape,
                             base.sphere.capture_height_m, need)
-        offset = np.array(PROCEDURAL_OFFSET_M)
+        # The floor at z = 0 and the walls through the origin lie on faces of the voxel
+        # lattice; the traversal's back-off (nbv.volume.HIT_BACKOFF_M) handles them.
         mesh = gen.mesh.copy()
-        mesh.apply_translation(offset)
-        centre = np.asarray(gen.centre_m, dtype=np.float64) + offset
+        centre = np.asarray(gen.centre_m, dtype=np.float64)
         prov = {"source": "procedural", "seed": seed, "shape": gen.shape,
-                "generator_offset_m": list(PROCEDURAL_OFFSET_M),
                 "openings": gen.openings, "furniture": gen.furniture,
                 "footprint_m": np.asarray(gen.footprint.exterior.coords).round(6).tolist()}
         where = f"scenes.procedural_rooms.{name}"

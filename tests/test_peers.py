@@ -7,30 +7,52 @@ from nbv.camera import Camera
 from nbv.render import render_views
 from nbv.scenes import build_scene
 from nbv.views import make_view_graph
-from nbv.volume import FREE, OCCUPIED, UNKNOWN, frame_rays, make_grid, observe_frames, sphere_free_voxels
+from nbv.volume import (
+    FREE,
+    OCCUPIED,
+    UNKNOWN,
+    frame_rays,
+    make_grid,
+    observe_frames,
+    ray_ends,
+    sphere_free_voxels,
+)
+
+# The peers' room is moved off the voxel lattice: as generated, its floor and the walls
+# through its origin lie on lattice faces, where our traversal's back-off puts each in
+# one layer (tests/test_faces.py) but Open3D's TSDF zero crossings, which scatter a few
+# millimetres about a surface, split it between two layers when voxelised (measured:
+# TSDF/ours 1.42, IoU 0.70). Off the lattice both voxelise a surface the same way.
+OFF_LATTICE_M = np.array([0.0123, 0.0171, 0.0137])
 
 
 @pytest.fixture(scope="module")
 def room(params):
-    """A procedural room, 41 views at 160 x 120 pixels, every pixel integrated."""
+    """A procedural room moved off the lattice, 41 views at 160 x 120 pixels, every
+    pixel integrated."""
     scene = build_scene("room_001", params)
+    mesh = scene.mesh.copy()
+    mesh.apply_translation(OFF_LATTICE_M)
+    centre = scene.centre_m + OFF_LATTICE_M
     s = 1 / 4
     cam = Camera(160, 120, 520.40 * s, 520.93 * s, 310.12 * s, 265.40 * s)
-    T = make_view_graph(scene.centre_m).T_world_cam[::16]
-    depth = render_views(scene.mesh, T, cam, 0.1, 5.5)
-    grid = make_grid(scene.mesh.bounds, scene.centre_m, 0.2, 5.5, cam, 0.05)
-    sphere = sphere_free_voxels(grid, scene.centre_m, 0.2, 0.05)
+    T = make_view_graph(centre).T_world_cam[::16]
+    depth = render_views(mesh, T, cam, 0.1, 5.5)
+    grid = make_grid(mesh.bounds, centre, 0.2, 5.5, cam, 0.05)
+    sphere = sphere_free_voxels(grid, centre, 0.2, 0.05)
     obs = observe_frames(grid, depth, T, cam, 5.5, 1, sphere)
     return dict(cam=cam, T=T, depth=depth, grid=grid, sphere=sphere,
                 state=obs.state(range(len(T))))
 
 
 def octomap_states(room, prob_miss: float):
-    """OctoMap's states on our grid, fed the rays we integrate: returns as hits, rays
-    without a return as free rays ending at the plane z = 5.5 m (truncated at that
-    point's distance, the end voxel marked free: our traversal includes it), and the
-    free capture sphere. Returns (flat uint8 states on our grid, the number of voxels
-    OctoMap knows outside our grid, how many of those it holds occupied)."""
+    """OctoMap's states on our grid, fed the rays we integrate: returns as hits at the
+    points our traversal ends them (0.1 mm before the measured point, ``ray_ends``,
+    which keeps a surface on voxel faces in one layer), rays without a return as free
+    rays ending at the plane z = 5.5 m (truncated at that point's distance, the end
+    voxel marked free: our traversal includes it), and the free capture sphere.
+    Returns (flat uint8 states on our grid, the number of voxels OctoMap knows outside
+    our grid, how many of those it holds occupied)."""
     octomap = pytest.importorskip("octomap")
     grid = room["grid"]
     tree = octomap.OcTree(0.05)  # same resolution; OctoMap keys are anchored at 0 too
@@ -41,7 +63,8 @@ def octomap_states(room, prob_miss: float):
     for depth, T in zip(room["depth"], room["T"]):
         o, dirs, d = frame_rays(depth, T, room["cam"], 1)
         hit = d > 0
-        tree.insertPointCloud(o + dirs[hit] * d[hit, None], o, maxrange=-1)
+        t = ray_ends(dirs, d, 5.5)
+        tree.insertPointCloud(o + dirs[hit] * t[hit, None], o, maxrange=-1)
         for end in o + dirs[~hit] * 5.5:
             tree.insertPointCloud((o + 2 * (end - o))[None], o,
                                   maxrange=float(np.linalg.norm(end - o)))

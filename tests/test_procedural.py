@@ -268,62 +268,47 @@ def test_bad_parameters():
         generate_room([0], CFG, "round", CAP_H, NEED_M)
 
 
-def test_built_rooms_are_moved_off_the_voxel_lattice(params, small_camera):
-    """build_scene moves the generator's room by the fixed sub-voxel offset recorded in
-    scene.json: no wall, floor or ceiling of a default room then lies on a face of the
-    5 cm lattice, and the floor's hits in a view straight down fall in one voxel layer,
-    1 cm or more from its faces; in the generator's frame (floor at z = 0) they lie on
-    a face, where float rounding picks the layer."""
+def test_built_rooms_keep_the_lattice_faces_and_each_occupies_one_layer(params, small_camera):
+    """build_scene keeps the generator's room as generated (no offset): its floor at
+    z = 0 and its walls through the origin lie on faces of the 5 cm lattice, and
+    integrated (42 views, the back-off of nbv.volume.HIT_BACKOFF_M) each of them
+    occupies only the voxel layer on the room's side (cell 0), never the one behind
+    it (cell -1), where float rounding put about half of their hits before."""
     from nbv.render import render_views
-    from nbv.scenes import PROCEDURAL_OFFSET_M, build_scene, procedural_seed
+    from nbv.scenes import build_scene, procedural_seed
     from nbv.views import make_view_graph
+    from nbv.volume import OCCUPIED, make_grid, observe_frames, sphere_free_voxels
 
     scene = build_scene("room_001", params)
-    offset = np.array(PROCEDURAL_OFFSET_M)
-    assert scene.provenance["generator_offset_m"] == list(PROCEDURAL_OFFSET_M)
-    assert np.all((offset > 0) & (offset < 0.05))
+    assert "generator_offset_m" not in scene.provenance
     rp = params.scenes.room("room_001")
     gen = generate_room(procedural_seed(params.base.seed, rp.seed), params.scenes.procedural,
                         rp.shape, params.base.sphere.capture_height_m,
                         min_capture_clearance_m(params.base, params.samples.free_margin_m))
-    np.testing.assert_allclose(scene.mesh.vertices, gen.mesh.vertices + offset, atol=1e-12)
-    np.testing.assert_allclose(scene.centre_m, np.asarray(gen.centre_m) + offset, atol=1e-12)
+    np.testing.assert_array_equal(scene.mesh.vertices, gen.mesh.vertices)
+    np.testing.assert_array_equal(scene.centre_m, gen.centre_m)
+    foot = np.asarray(scene.provenance["footprint_m"])
+    assert foot[:, 0].min() == 0 and foot[:, 1].min() == 0  # walls on the planes x, y = 0
 
-    # The shell: the walls on the footprint's sides, the floor and the ceiling. The
-    # generator puts the floor and the walls through its origin on lattice faces (the
-    # other sides are drawn continuously); moved, every one of them in each default
-    # room lies at least 0.1 mm from a face (float rounding acts within microns).
-    foot = np.asarray(scene.provenance["footprint_m"])  # generator frame
-    assert np.isclose(foot[:, 0], 0).any() and np.isclose(foot[:, 1], 0).any()
-    for name in params.rooms:
-        if name not in params.scenes.procedural_rooms:
-            continue
-        built = build_scene(name, params)
-        foot = np.asarray(built.provenance["footprint_m"])
-        shell = {0: foot[:, 0], 1: foot[:, 1],
-                 2: np.array([0.0, built.mesh.bounds[1, 2] - offset[2]])}
-        for a, coord in shell.items():
-            moved = np.mod(coord + offset[a], 0.05)
-            assert np.minimum(moved, 0.05 - moved).min() >= 1e-4, (name, a)
+    g = make_view_graph(scene.centre_m, subdivisions=1, neighbour_radius_m=0.15)
+    depth = render_views(scene.mesh, g.T_world_cam, small_camera, 0.1, 5.5)
+    grid = make_grid(scene.mesh.bounds, scene.centre_m, 0.2, 5.5, small_camera, 0.05)
+    sphere = sphere_free_voxels(grid, scene.centre_m, 0.2, 0.05)
+    obs = observe_frames(grid, depth, g.T_world_cam, small_camera, 5.5, 1, sphere)
+    flat = np.flatnonzero(obs.state(range(g.n_views)) == OCCUPIED)
+    cells = np.stack(np.unravel_index(flat, grid.shape), axis=1) + grid.origin_index
+    # leave out the openings' reveals (the wall's thickness, seen through a window)
+    centres = (cells + 0.5) * 0.05
+    near_opening = np.zeros(len(cells), bool)
+    for o in scene.provenance["openings"]:
+        c, n = np.array(o["centre_m"]), np.array(o["normal_m"])
+        along = np.abs((centres[:, :2] - c) @ np.array([-n[1], n[0]]))
+        across = np.abs((centres[:, :2] - c) @ n)
+        near_opening |= ((along < o["width_m"] / 2 + 0.1) & (across < 0.3)
+                         & (centres[:, 2] > o["bottom_m"] - 0.1) & (centres[:, 2] < o["top_m"] + 0.1))
+    assert near_opening.sum() < 0.05 * len(cells)
+    cells = cells[~near_opening]
+    for a in range(3):  # x = 0 and y = 0 walls, the floor: their layers are cell 0
+        assert cells[:, a].min() == 0, (a, np.unique(cells[:, a], return_counts=True))
+        assert (cells[:, a] == 0).sum() > 100, a
 
-    g = make_view_graph(scene.centre_m)
-    down = int(np.argmin(g.T_world_cam[:, 2, 2]))  # camera z (forward) most along -z
-    assert g.T_world_cam[down, 2, 2] < -0.99
-
-    def floor_layers(mesh, T, floor_z):
-        depth = render_views(mesh, T[None], small_camera, 0.1, 5.5)[0]
-        rows, cols = np.nonzero(depth > 0)
-        d = np.stack([(cols + 0.5 - small_camera.cx) / small_camera.fx,
-                      (rows + 0.5 - small_camera.cy) / small_camera.fy, np.ones(len(rows))], 1)
-        p = T[:3, 3] + (d @ T[:3, :3].T) * depth[rows, cols, None]
-        floor = np.abs(p[:, 2] - floor_z) < 0.01  # the floor's top face
-        assert floor.sum() > 500
-        z = p[floor, 2] / 0.05
-        return set(np.floor(z).astype(int).tolist()), np.abs(z - np.round(z)).max() * 0.05
-
-    layers, near = floor_layers(scene.mesh, g.T_world_cam[down], offset[2])
-    assert len(layers) == 1 and near >= 0.01
-    T_gen = g.T_world_cam[down].copy()
-    T_gen[:3, 3] -= offset
-    _, near = floor_layers(gen.mesh, T_gen, 0.0)
-    assert near < 1e-4  # unmoved, every floor hit is on a face: its layer is float rounding
