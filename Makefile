@@ -34,6 +34,7 @@ bench: venv
 	$(BIN)/python bench/cluster.py
 	$(BIN)/python bench/mesh_scale.py
 	$(BIN)/python bench/winding.py
+	$(BIN)/python bench/faces.py
 
 venv: system-deps $(STAMP)
 

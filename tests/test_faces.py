@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from nbv.frames import DEPTH_STEP_M, quantise_depth
 from nbv.render import render_views
 from nbv.views import make_view_graph
 from nbv.volume import (
@@ -16,6 +17,7 @@ from nbv.volume import (
     integrate,
     integrate_reference,
     make_grid,
+    max_ray_length,
     observe_frames,
     ray_ends,
     sphere_free_voxels,
@@ -35,12 +37,15 @@ def lattice_box(lo_cells, hi_cells, inward: bool) -> trimesh.Trimesh:
     return box
 
 
-def observe(mesh, centres, camera, backend="open3d"):
+def observe(mesh, centres, camera, stored: bool = False):
     """Every view of a 42-view sphere around each centre, integrated on the lattice:
-    (grid, flat state after all frames, depth, poses, sphere)."""
+    (grid, flat state after all frames, depth, poses, sphere). ``stored``: the depth
+    rounded to 0.1 mm steps, as the render file keeps it (``quantise_depth``)."""
     graphs = [make_view_graph(c, subdivisions=1, neighbour_radius_m=0.15) for c in centres]
     T = np.concatenate([g.T_world_cam for g in graphs])
-    depth = render_views(mesh, T, camera, 0.1, 5.5, backend=backend)
+    depth = render_views(mesh, T, camera, 0.1, 5.5)
+    if stored:
+        depth = quantise_depth(depth)
     grid = make_grid(mesh.bounds, centres[0], 0.2, 5.5, camera, V)
     sphere = np.unique(np.concatenate([sphere_free_voxels(grid, c, 0.2, 0.05) for c in centres]))
     obs = observe_frames(grid, depth, T, camera, 5.5, 1, sphere)
@@ -58,6 +63,13 @@ def test_a_return_ends_0_1_mm_before_the_measured_point_along_the_ray():
     np.testing.assert_allclose(back, HIT_BACKOFF_M, rtol=1e-9)
 
 
+def test_the_back_off_exceeds_the_render_files_depth_rounding(params):
+    """Stored depth is rounded to DEPTH_STEP_M in z-depth: half a step along the longest
+    pixel ray must stay under the back-off, so a backed-off return is still on the
+    camera's side of the surface it hit."""
+    assert DEPTH_STEP_M / 2 * max_ray_length(params.base.camera) < HIT_BACKOFF_M
+
+
 def world_cells(grid, flat):
     return np.stack(np.unravel_index(flat, grid.shape), axis=1) + grid.origin_index
 
@@ -71,9 +83,12 @@ ROOMS = [((-40, -50, 0), (40, 50, 60)),
          ((-21, -37, -17), (52, 46, 37))]
 
 
+@pytest.mark.parametrize("stored", [False, True], ids=["rendered", "stored"])
 @pytest.mark.parametrize("rotate", [False, True], ids=["axis-aligned", "rotated-90"])
 @pytest.mark.parametrize("cells", ROOMS, ids=["origin", "negative", "far", "odd"])
-def test_every_wall_floor_and_ceiling_occupies_one_layer_inside(cells, rotate, small_camera):
+def test_every_wall_floor_and_ceiling_occupies_one_layer_inside(cells, rotate, stored,
+                                                                small_camera):
+    """Rendered depth, and depth as the render file stores it (0.1 mm steps)."""
     lo_c, hi_c = (np.array(c) for c in cells)
     mesh = lattice_box(lo_c, hi_c, inward=True)
     if rotate:
@@ -87,7 +102,7 @@ def test_every_wall_floor_and_ceiling_occupies_one_layer_inside(cells, rotate, s
     # capture centre off the room's middle, 1.5 m above the floor
     centre = (mesh.bounds[0] + mesh.bounds[1]) / 2 + np.array([0.31, -0.17, 0.0])
     centre[2] = mesh.bounds[0, 2] + 1.5
-    grid, state, depth, T, sphere = observe(mesh, [centre], small_camera)
+    grid, state, depth, T, sphere = observe(mesh, [centre], small_camera, stored)
 
     cells_occ = world_cells(grid, np.flatnonzero(state == OCCUPIED))
     inner_lo, inner_hi = lo_k, hi_k - 1  # the voxel layers just inside each surface
@@ -109,7 +124,7 @@ def test_every_wall_floor_and_ceiling_occupies_one_layer_inside(cells, rotate, s
     assert inside.sum() > 10_000 and (state[inside] == FREE).mean() > 0.99
 
     # the numba kernel and the numpy reference place the same hits on faces
-    for f in (0, 17, 33):
+    for f in (17,):  # one frame: the reference walks rays one at a time in numpy
         a = empty_state(grid, sphere)
         b = a.copy()
         integrate(a, grid, depth[f], T[f], small_camera, 5.5, 1)

@@ -1,0 +1,168 @@
+"""Surfaces on voxel faces: what the back-off rule itself changes (docs/method.md section 5).
+
+For each room (default: room_000, room_001 and the MORSE apartment) it renders the
+full 642-view sphere at the default camera (``render.backend``; depth rounded as the
+render file stores it, ``nbv.frames.quantise_depth``), observes every frame twice:
+
+* ``new``: this version's rule, a return occupying the voxel 0.1 mm before the
+  measured point along the ray (``nbv.volume.HIT_BACKOFF_M``);
+* ``old``: the earlier rule, the voxel holding the measured point (back-off 0);
+
+and computes, both ways, the samples (histories, gains, labels) of a subset of the
+views (``--views``, default 40, evenly spaced: 0, 16, 32, ...; every sample of those
+views, all levels and combinations). The dome (all 642 frames) and the samples'
+volumes use the full sphere. Compared: occupied voxels of the dome and per frame
+(old / new), the share of labels that differ, the gains' ratio old / new (median and
+99th percentile over the directions where both are positive) and the share of
+samples whose gains differ.
+
+The procedural rooms are also measured as earlier versions built them, moved by
+their fixed sub-voxel offset (0.0123, 0.0171, 0.0137) m (``--earlier``, on by
+default): the rule's effect off the lattice, and how this version's samples (as
+generated, new rule) differ from the earlier version's (moved, old rule).
+
+    .venv/bin/python bench/faces.py [--rooms room_000 room_001 morse] [--views 40]
+
+Runs in one process (``samples.jobs`` forced to 1: the rule is switched by setting
+``nbv.volume.HIT_BACKOFF_M``). Ends with one line of JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("NUMBA_THREADING_LAYER", "omp")
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+
+import nbv.volume  # noqa: E402
+from nbv.config import load_params  # noqa: E402
+from nbv.frames import Frames, quantise_depth  # noqa: E402
+from nbv.render import render_views  # noqa: E402
+from nbv.room_volume import room_volume  # noqa: E402
+from nbv.samples import RoomContext, process_views  # noqa: E402
+from nbv.scenes import build_scene  # noqa: E402
+from nbv.utility import MapGeometry  # noqa: E402
+from nbv.views import make_view_graph  # noqa: E402
+
+EARLIER_OFFSET_M = np.array([0.0123, 0.0171, 0.0137])
+"""The sub-voxel offset earlier versions moved every procedural room by."""
+
+T0 = time.perf_counter()
+
+
+def log(msg: str) -> None:
+    print(f"[{time.perf_counter() - T0:6.0f} s] {msg}", flush=True)
+
+
+def render(mesh, centre, params) -> Frames:
+    base = params.base
+    graph = make_view_graph(centre, base.sphere.radius_m, base.sphere.neighbour_radius_m,
+                            base.sphere.subdivisions)
+    depth = render_views(mesh, graph.T_world_cam, base.camera, base.depth_min_m,
+                         base.depth_max_m, backend=params.render.backend,
+                         pyrender_platform=params.render.pyrender_platform)
+    return Frames(depth_m=quantise_depth(depth), graph=graph, camera=base.camera,
+                  attrs={"centre_m": np.asarray(centre, dtype=np.float64)})
+
+
+def measure(room: str, frames: Frames, bounds, params, views, backoff_m: float) -> dict:
+    """Observations and the samples of ``views`` under the back-off ``backoff_m``."""
+    base = params.base
+    cfg = dataclasses.replace(params.samples, jobs=1)
+    saved = nbv.volume.HIT_BACKOFF_M
+    nbv.volume.HIT_BACKOFF_M = backoff_m
+    try:
+        vol = room_volume(frames, bounds, base, cfg)
+    finally:
+        nbv.volume.HIT_BACKOFF_M = saved
+    g = frames.graph
+    ctx = RoomContext(room=room, obs=vol.obs, T_world_cam=g.T_world_cam, neighbours=g.neighbours,
+                      move=g.move, levels=tuple(cfg.levels),
+                      max_combinations=cfg.max_combinations, seed=base.seed,
+                      depth_max_m=base.depth_max_m, tie_break=cfg.tie_break,
+                      geometry=MapGeometry.of(cfg.map_fov_deg, cfg.map_step_deg),
+                      lookahead=cfg.lookahead, input_size=cfg.input_size)
+    s = process_views(ctx, views)
+    occ_per_frame = np.diff(vol.obs.occ_ptr)
+    return {"dome": int(len(nbv.volume.dome_surface(vol.obs))), "occ_per_frame": occ_per_frame,
+            "gains": s["gains"], "label": s["label"], "view": s["view"],
+            "combination": s["combination"], "level_index": s["level_index"]}
+
+
+def compare(a: dict, b: dict) -> dict:
+    """``a`` against ``b`` (same samples, in the same order): ratios are a / b."""
+    for k in ("view", "level_index", "combination"):
+        assert np.array_equal(a[k], b[k]), k
+    both = (a["gains"] > 0) & (b["gains"] > 0)
+    ratio = a["gains"][both] / b["gains"][both]
+    frame_ratio = a["occ_per_frame"] / np.maximum(b["occ_per_frame"], 1)
+    return {
+        "samples": int(len(a["label"])),
+        "labels_changed": round(float(np.mean(a["label"] != b["label"])), 4),
+        "gains_changed": round(float(np.mean(np.any(a["gains"] != b["gains"], axis=1))), 4),
+        "gain_ratio_median": round(float(np.median(ratio)), 4),
+        "gain_ratio_p99": round(float(np.percentile(ratio, 99)), 4),
+        "gain_ratio_max": round(float(ratio.max()), 4),
+        "dome_ratio": round(a["dome"] / b["dome"], 4),
+        "frame_occupied_ratio_median": round(float(np.median(frame_ratio)), 4),
+        "frame_occupied_ratio_max": round(float(frame_ratio.max()), 4),
+    }
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--params", default=str(ROOT / "params.yaml"))
+    p.add_argument("--rooms", nargs="+", default=["room_000", "room_001", "morse"])
+    p.add_argument("--views", type=int, default=40, help="views whose samples are compared")
+    p.add_argument("--no-earlier", dest="earlier", action="store_false",
+                   help="skip the procedural rooms as earlier versions moved them")
+    args = p.parse_args()
+    os.chdir(ROOT)
+    params = load_params(args.params)
+    new_m = nbv.volume.HIT_BACKOFF_M
+    out = {}
+    for room in args.rooms:
+        scene = build_scene(room, params)
+        procedural = scene.provenance.get("source") == "procedural"
+        variants = [("as_built", np.zeros(3))]
+        if procedural and args.earlier:
+            variants.append(("earlier_offset", EARLIER_OFFSET_M))
+        res = {}
+        for name, offset in variants:
+            mesh = scene.mesh.copy()
+            mesh.apply_translation(offset)
+            frames = render(mesh, scene.centre_m + offset, params)
+            log(f"{room} {name}: rendered {len(frames.depth_m)} views")
+            n = len(frames.depth_m)
+            views = list(range(0, n, n // args.views))[: args.views]
+            for rule, backoff in (("new", new_m), ("old", 0.0)):
+                res[(name, rule)] = measure(room, frames, mesh.bounds, params, views, backoff)
+                log(f"{room} {name} {rule} rule: {len(res[(name, rule)]['label'])} samples, "
+                    f"dome {res[(name, rule)]['dome']} voxels")
+            del frames
+        out[room] = {"rule_old_vs_new": compare(res[("as_built", "old")], res[("as_built", "new")])}
+        if ("earlier_offset", "new") in res:
+            out[room]["rule_old_vs_new_earlier_offset"] = compare(
+                res[("earlier_offset", "old")], res[("earlier_offset", "new")])
+            out[room]["earlier_version_vs_this"] = compare(
+                res[("earlier_offset", "old")], res[("as_built", "new")])
+        print(room, json.dumps(out[room]), flush=True)
+    load = os.getloadavg()
+    print(json.dumps({"rooms": out, "views_sampled": args.views, "hit_backoff_m": new_m,
+                      "backend": params.render.backend, "wall_s": round(time.perf_counter() - T0, 1),
+                      "load_avg_1_5_15": [round(x, 2) for x in load],
+                      "machine": f"{platform.machine()} {os.cpu_count()} cores"}))
+
+
+if __name__ == "__main__":
+    main()
