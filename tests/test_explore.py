@@ -91,15 +91,24 @@ def one_torch_thread():
     torch.set_num_threads(old)
 
 
+def small_room(name: str, params, camera) -> dict:
+    """A procedural room on the full sphere at ``camera``'s resolution, ready to explore:
+    {room, depth, graph, grid, sphere, obs, camera}."""
+    scene = build_scene(name, params)
+    g = make_view_graph(scene.centre_m)
+    depth = render_views(scene.mesh, g.T_world_cam, camera, 0.1, 5.5)
+    grid = make_grid(scene.mesh.bounds, scene.centre_m, 0.2, 5.5, camera, 0.05)
+    sphere = sphere_free_voxels(grid, scene.centre_m, 0.2, 0.05)
+    obs = observe_room(grid, depth, g.T_world_cam, camera, 5.5, 1, sphere)
+    room = make_room(name, depth, g, camera, obs, 5.5, scene.centre_m)
+    return dict(room=room, depth=depth, graph=g, grid=grid, sphere=sphere, obs=obs,
+                camera=camera)
+
+
 @pytest.fixture(scope="module")
 def fx(params, small_camera):
-    scene = build_scene("room_002", params)
-    g = make_view_graph(scene.centre_m)
-    depth = render_views(scene.mesh, g.T_world_cam, small_camera, 0.1, 5.5)
-    grid = make_grid(scene.mesh.bounds, scene.centre_m, 0.2, 5.5, small_camera, 0.05)
-    sphere = sphere_free_voxels(grid, scene.centre_m, 0.2, 0.05)
-    obs = observe_room(grid, depth, g.T_world_cam, small_camera, 5.5, 1, sphere)
-    room = make_room("room_002", depth, g, small_camera, obs, 5.5, scene.centre_m)
+    r = small_room("room_002", params, small_camera)
+    room, g, depth, obs = r["room"], r["graph"], r["depth"], r["obs"]
     ctx = RoomContext(room="room_002", obs=obs, T_world_cam=g.T_world_cam,
                       neighbours=g.neighbours, move=g.move, levels=LEVELS,
                       max_combinations=10, seed=SEED, depth_max_m=5.5, tie_break="first",
@@ -490,6 +499,40 @@ def test_learned_strategies_see_the_datasets_inputs(fx, models_dir, tmp_path):
     assert len({datasets["CNNUtility"].inputs([s]).tobytes() for s in range(n)}) > 10
 
 
+def test_an_onpolicy_rounds_model_is_a_strategy(fx, models_dir, tmp_path):
+    """``CNN5D@r1`` loads ``<onpolicy_dir>/r1/CNN5D`` (not ``models/CNN5D``), reads
+    CNN5D's inputs and keeps its own name; without the folder it is skipped."""
+    write_random_checkpoint(tmp_path / "r1" / "CNN5D", "CNN5D", seed=7)
+    (ours, paper), skipped = build_strategies(("CNN5D@r1", "CNN5D"), explore_cfg(), models_dir,
+                                              onpolicy_dir=tmp_path)
+    assert not skipped and (ours.name, ours.model, paper.name) == ("CNN5D@r1", "CNN5D", "CNN5D")
+    room = fx["room"]
+    sim = history_state(room, 41, [40])
+    for s in (ours, paper):
+        s.reset(room, 41, SEED)
+    np.testing.assert_array_equal(ours.inputs(41, sim.state)[0], paper.inputs(41, sim.state)[0])
+    assert not np.allclose(ours.scores(41, sim.state), paper.scores(41, sim.state))
+    _, skipped = build_strategies(("CNN5D@r1",), explore_cfg(), models_dir)
+    assert "no models folder" in skipped["CNN5D@r1"]
+    _, skipped = build_strategies(("CNN5D@r2",), explore_cfg(), models_dir, onpolicy_dir=tmp_path)
+    assert "r2/CNN5D/model.pt: checkpoint not found" in skipped["CNN5D@r2"]
+
+
+def test_ours_by_default_is_the_onpolicy_model():
+    """``explore.ours: null``: the best on-policy model when one ran (even when a
+    paper-recipe model did better), else the best learned model other than CNN5D."""
+    from types import SimpleNamespace as NS
+
+    from nbv.explore_report import pick_ours
+
+    s = {"CNN2D": NS(final_mean=0.9), "CNN5D": NS(final_mean=0.8),
+         "CNN5D@r1": NS(final_mean=0.7), "CNN5D@r2": NS(final_mean=0.75), "BaseGain": NS(final_mean=1)}
+    assert pick_ours(s, None)[0] == "CNN5D@r2" and "on-policy" in pick_ours(s, None)[1]
+    del s["CNN5D@r1"], s["CNN5D@r2"]
+    assert pick_ours(s, None)[0] == "CNN2D"
+    assert pick_ours(s, "CNN5D@r1") == ("CNN5D@r1", "explore.ours")
+
+
 def test_missing_and_skipped_models_are_skipped(tmp_path, models_dir):
     names = ("Random", "CNN2D", "MLP2D", "CombGain")
     strategies, skipped = build_strategies(names, explore_cfg(), tmp_path)
@@ -647,7 +690,8 @@ def test_stage_end_to_end(tmp_path, params, small_camera):
     out = tmp_path / "eval" / "exploration"
     main(["--params", str(tmp_path / "params.yaml"), "--scenes", str(tmp_path / "scenes"),
           "--renders", str(tmp_path / "renders"), "--samples", str(tmp_path / "samples"),
-          "--models", str(tmp_path / "models"), "--out", str(out)])
+          "--models", str(tmp_path / "models"), "--models-onpolicy",
+          str(tmp_path / "models_onpolicy"), "--out", str(out)])
     m = json.loads((out / "metrics.json").read_text())
     assert list(m["strategies"]) == ["Random", "BaseGain", "OracleDepth2"]
     assert m["skipped"] == ["CNN2D"] and m["runs_per_strategy"] == 2

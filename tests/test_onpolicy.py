@@ -10,11 +10,9 @@ import json
 
 import numpy as np
 import pytest
-import torch
 
 from nbv.config import ConfigError, Onpolicy, from_dict, load_params
 from nbv.explore import run_episode
-from nbv.explore_room import make_room
 from nbv.onpolicy import collect_room, collect_round, round_starts
 from nbv.onpolicyfile import (
     ONPOLICY_SCHEMA,
@@ -28,40 +26,20 @@ from nbv.onpolicyfile import (
     write_onpolicy,
 )
 from nbv.oracle import label_from_gains
-from nbv.render import render_views
-from nbv.room_volume import observe_room
 from nbv.samples import reference_sample, view_inputs
-from nbv.scenes import build_scene
 from nbv.strategies import Strategy, build_strategies
 from nbv.utility import DEFAULT_MAP, INPUT_SIZE, utility_input
-from nbv.views import make_view_graph
-from nbv.volume import make_grid, sphere_free_voxels
 
 from .conftest import write_params
-from .test_explore import write_random_checkpoint
+from .test_explore import one_torch_thread, small_room, write_random_checkpoint  # noqa: F401
 
 SEED = 2020
 STEPS = 24
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_torch_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
-
-
 @pytest.fixture(scope="module")
 def fx(params, small_camera):
-    scene = build_scene("room_000", params)
-    g = make_view_graph(scene.centre_m)
-    depth = render_views(scene.mesh, g.T_world_cam, small_camera, 0.1, 5.5)
-    grid = make_grid(scene.mesh.bounds, scene.centre_m, 0.2, 5.5, small_camera, 0.05)
-    sphere = sphere_free_voxels(grid, scene.centre_m, 0.2, 0.05)
-    obs = observe_room(grid, depth, g.T_world_cam, small_camera, 5.5, 1, sphere)
-    room = make_room("room_000", depth, g, small_camera, obs, 5.5, scene.centre_m)
-    return dict(room=room, depth=depth, graph=g, grid=grid, sphere=sphere, camera=small_camera)
+    return small_room("room_000", params, small_camera)
 
 
 @pytest.fixture(scope="module")
@@ -207,6 +185,12 @@ def test_file_roundtrip_and_errors(tmp_path, collected):
     (lambda p: p["onpolicy"].update(share=1.5), "onpolicy.share: must be in [0, 1]"),
     (lambda p: p["onpolicy"].update(starts=0), "onpolicy.starts: must be >= 1"),
     (lambda p: p["onpolicy"].update(colour="red"), "onpolicy.colour: unknown key"),
+    (lambda p: p["explore"].update(strategies=["Random", "CNN5D@r9"], ours=None),
+     "explore.strategies: 'CNN5D@r9' names no on-policy round"),
+    (lambda p: p["explore"].update(strategies=["Random", "CNN2D@r1"], ours=None),
+     "the on-policy rounds train CNN5D (onpolicy.model), not CNN2D"),
+    (lambda p: p["explore"].update(strategies=["Random", "MLP5D@r1"], ours=None),
+     "explore.strategies: unknown strategy 'MLP5D@r1'"),
 ])
 def test_bad_onpolicy_params_name_the_key(tmp_path, mutate, message):
     with pytest.raises(ConfigError) as info:
@@ -236,16 +220,26 @@ def test_the_round_refuses_held_out_rooms_itself(tmp_path, params):
     assert not (tmp_path / "o").exists()
 
 
-@pytest.mark.parametrize("change,key", [({"lookahead": 3}, "samples.lookahead"),
-                                        ({"map_step_deg": 1.8}, "samples.map_step_deg")])
-def test_the_round_refuses_a_design_ablation(tmp_path, params, change, key):
-    """The on-policy labels are the paper's (OracleDepth2 on the default map): an
-    ablation of the samples' design is refused naming its key, before any file."""
-    bad = dataclasses.replace(params, samples=dataclasses.replace(params.samples, **change))
-    with pytest.raises(ConfigError, match=f"^{key}: the on-policy stages"):
-        collect_round("r1", tmp_path, tmp_path, tmp_path, tmp_path, tmp_path, tmp_path / "o",
-                      bad)
-    assert not (tmp_path / "o").exists()
+def test_states_are_labelled_with_the_samples_lookahead(fx, models_dir, params):
+    """``samples.lookahead: 3`` (an ablation): the runs' states carry OracleDepth3's
+    gains and label, recomputed from scratch from each state's mask, and not
+    OracleDepth2's (so the look-ahead reached the labels)."""
+    strategies, _ = build_strategies(["OracleDepth2"], params.explore, models_dir)
+    starts = round_starts(fx["room"].n_views, 1, SEED, "room_000", "r1")
+    a, _ = collect_room(fx["room"], strategies, ["OracleDepth2"], starts, 6, SEED, "first",
+                        lookahead=3)
+    g, differs = fx["graph"], 0
+    for i in range(len(a["view"])):
+        v = int(a["view"][i])
+        history = [int(x) for x in unpack_views(a["visited"][i], fx["room"].n_views) if x != v]
+        args = (fx["depth"], g.T_world_cam, fx["camera"], fx["grid"], fx["sphere"], g.move, v,
+                history, 5.5, 1)
+        _, k3 = reference_sample(*args, 3, DEFAULT_MAP)
+        _, k2 = reference_sample(*args, 2, DEFAULT_MAP)
+        np.testing.assert_array_equal(a["gains"][i], k3, err_msg=f"row {i}")
+        assert a["label"][i] == label_from_gains(k3, "first")[0]
+        differs += not np.array_equal(k2, k3)
+    assert len(a["view"]) == 6 and differs >= 3
 
 
 # --------------------------------------------------------------------------- #
