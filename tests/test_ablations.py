@@ -39,14 +39,16 @@ CHANGES = {
     "samples.input_size": (32, SAMPLES_READERS),
     "train.partition": ("halves", PARTITION_READERS),
 }
-# What the code of the version before the settings were parameters (main at deecb1b)
-# wrote with these tiny parameters, on this machine (dvc.lock hashes; README "Same
+# What these tiny parameters wrote on this machine (dvc.lock hashes; README "Same
 # inputs, same bytes": byte identity holds on one machine kind, renders differ between
-# CPUs). A later change to the samples section's keys changes them on purpose.
-MAIN_HASHES = {("samples@room_000", "data/samples/room_000"): "143701cfaefe18f4ab32b1027764c4fe.dir",
-               ("samples@morse", "data/samples/morse"): "3ff16fe66f171f956062b8b454a37eff.dir",
-               ("dataset", "data/dataset"): "d7ed53cd657b20dab32691ccc19f9208.dir",
-               ("dataset", "metrics/dataset.json"): "9316a8c0561eb6c99838c6aad74f13bd"}
+# CPUs). At deecb1b (before the design settings were parameters) the defaults gave the
+# hashes of the version before; the rule for surfaces on voxel faces (issue 11) changed
+# the samples on purpose, and these are the hashes of that version (main at 961dbfe).
+# A later change of the samples' bytes must update them, and say so.
+MAIN_HASHES = {("samples@room_000", "data/samples/room_000"): "46de860d60623c9a645d38871307cb7b.dir",
+               ("samples@morse", "data/samples/morse"): "a9b350b039b3715bc4b09bb3374c1c58.dir",
+               ("dataset", "data/dataset"): "1969390cebe9adf17d4af81deb60a9d8.dir",
+               ("dataset", "metrics/dataset.json"): "8a0432d429db400cadd56c1f95dd9b84"}
 RAN = re.compile(r"^Running stage '([^']+)'", re.M)
 # Two of the four ablations, one per set of stages (the look-ahead reruns what the field
 # of view does; test_exp_run_set_param_is_listed_with_its_metrics changes it)
