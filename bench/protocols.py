@@ -63,6 +63,7 @@ def run_protocol(split_by: str, samples: Path, work: Path, models, num_threads=N
     raw = yaml.safe_load((ROOT / "params.yaml").read_text())
     raw["dataset"]["split_by"] = split_by
     raw["train"]["models"] = list(models)
+    raw["onpolicy"]["first_policies"] = ["OracleDepth2"]  # valid whatever models train
     if num_threads is not None:
         raw["train"]["num_threads"] = raw["evaluate"]["num_threads"] = num_threads
     params = work / "params.yaml"
