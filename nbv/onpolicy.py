@@ -48,7 +48,7 @@ from .onpolicyfile import (
     ONPOLICY_FILE,
     ONPOLICY_KEYS,
     ROUNDS_FILE,
-    mask_bytes,
+    onpolicy_schema,
     read_rounds,
     write_onpolicy,
 )
@@ -184,9 +184,12 @@ def collect_room(room: ExploreRoom, policies: list[Strategy], names: list[str], 
                 rows[k].append(part[k][i])
     n_views = room.n_views
     arrays = {}
-    for k, (dtype, shape) in ONPOLICY_KEYS.items():
-        shape = (mask_bytes(n_views),) if shape is None else shape
-        arrays[k] = np.asarray(rows[k], dtype=dtype).reshape((-1,) + shape)
+    settings = {"map_fov_deg": (room.geometry.fov_h_deg, room.geometry.fov_v_deg),
+                "map_step_deg": room.geometry.step_deg, "input_size": room.input_size,
+                "lookahead": int(lookahead)}
+    for k, (dtype, shape) in onpolicy_schema(settings, n_views).items():
+        if k in ONPOLICY_KEYS:
+            arrays[k] = np.asarray(rows[k], dtype=dtype).reshape((-1,) + shape)
     arrays.update(depth=room.depth_input, scaled_depth=room.scaled_depth_input)
     per_policy = {}
     for pi, name in enumerate(names):

@@ -48,10 +48,10 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from . import __version__
+from . import __version__, design
 from .io import H5_LIBVER, atomic_path, write_json
 from .names import MODELS
-from .samplefile import SAMPLE_KEYS, VIEW_KEYS, SamplesError
+from .samplefile import SAMPLE_KEYS, VIEW_KEYS, SamplesError, schema
 
 ONPOLICY_SCHEMA = "nbv-onpolicy/1"
 ONPOLICY_FILE = "onpolicy.h5"
@@ -93,21 +93,28 @@ def unpack_views(mask: np.ndarray, n_views: int) -> np.ndarray:
     return np.flatnonzero(bits).astype(np.int64)
 
 
-def _shape(key: str, n_views: int) -> tuple[int, ...]:
-    shape = ONPOLICY_KEYS[key][1]
-    return (mask_bytes(n_views),) if shape is None else shape
+def onpolicy_schema(settings, n_views: int) -> dict[str, tuple[type, tuple[int, ...]]]:
+    """(dtype, per-row shape) of every array of an on-policy file (``ONPOLICY_KEYS``,
+    then ``VIEW_KEYS``) of ``n_views`` views and the design settings ``settings``
+    (``nbv.design``: the utility map's and inputs' shapes follow them, as in a samples
+    file)."""
+    sample = schema(settings)
+    out = {k: (dtype, (mask_bytes(n_views),) if shape is None else sample.get(k, (dtype, shape))[1])
+           for k, (dtype, shape) in ONPOLICY_KEYS.items()}
+    out.update({k: sample[k] for k in VIEW_KEYS})
+    return out
 
 
 def write_onpolicy(path: str | Path, arrays: dict[str, np.ndarray], attrs: dict) -> None:
     """Write an on-policy samples file atomically; ``arrays`` holds every key of the
     schema, ``attrs`` every attribute but ``schema`` and ``code_version``."""
     n, n_views = len(arrays["view"]), int(attrs["n_views"])
+    want = onpolicy_schema(design.of(attrs), n_views)
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w", libver=H5_LIBVER) as f:
             for key in [*ONPOLICY_KEYS, *VIEW_KEYS]:
                 a = np.asarray(arrays[key])
-                dtype, shape = (ONPOLICY_KEYS[key][0], _shape(key, n_views)) \
-                    if key in ONPOLICY_KEYS else VIEW_KEYS[key]
+                dtype, shape = want[key]
                 assert a.dtype == dtype and a.shape[1:] == shape, (key, a.dtype, a.shape)
                 assert len(a) == (n if key in ONPOLICY_KEYS else n_views), (key, a.shape)
                 big = a.ndim >= 3

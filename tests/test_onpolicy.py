@@ -13,6 +13,7 @@ import pytest
 
 from nbv.config import ConfigError, Onpolicy, from_dict, load_params
 from nbv.explore import run_episode
+from nbv.explore_room import make_room
 from nbv.onpolicy import collect_room, collect_round, round_starts
 from nbv.onpolicyfile import (
     ONPOLICY_SCHEMA,
@@ -240,6 +241,33 @@ def test_states_are_labelled_with_the_samples_lookahead(fx, models_dir, params):
         assert a["label"][i] == label_from_gains(k3, "first")[0]
         differs += not np.array_equal(k2, k3)
     assert len(a["view"]) == 6 and differs >= 3
+
+
+def test_a_design_ablation_room_collects_and_writes_its_shapes(fx, params, tmp_path):
+    """Under the one-step field of view and 32 x 32 inputs (an ablation's samples), the
+    states' maps and inputs take those shapes, match a recomputation, and the file,
+    which records the settings, is written and read back."""
+    from nbv.utility import MapGeometry, utility_map_reference
+
+    geometry = MapGeometry.of([82.8, 72.0], 0.9)
+    r = fx["room"]
+    room = make_room("room_000", fx["depth"], fx["graph"], fx["camera"], r.obs, 5.5,
+                     r.centre_m, geometry=geometry, input_size=32)
+    strategies, _ = build_strategies(["OracleDepth2"], params.explore, None)
+    a, _ = collect_room(room, strategies, ["OracleDepth2"], [32], 3, SEED, "first")
+    assert a["utility_map"].shape == (3, *geometry.shape) and a["utility"].shape == (3, 32, 32)
+    assert a["depth"].shape == (642, 32, 32) and geometry.shape != (110, 120)
+    v = int(a["view"][2])
+    state = r.obs.state(unpack_views(a["visited"][2], 642))
+    np.testing.assert_array_equal(a["utility_map"][2], utility_map_reference(
+        state, r.grid, r.graph.T_world_cam[v], 5.5, geometry))
+    attrs = {"room": "room_000", "round": "r1", "policies": ["OracleDepth2"], "seed": SEED,
+             "steps": 3, "n_views": 642, "depth_max_m": 5.5, "tie_break": "first",
+             "params_hash": "x", "map_fov_deg": [82.8, 72.0], "input_size": 32}
+    write_onpolicy(tmp_path / "o.h5", a, attrs)
+    back, got = read_onpolicy(tmp_path / "o.h5")
+    np.testing.assert_array_equal(back["utility_map"], a["utility_map"])
+    assert got["input_size"] == 32 and list(got["map_fov_deg"]) == [82.8, 72.0]
 
 
 # --------------------------------------------------------------------------- #
