@@ -125,10 +125,14 @@ def _experiments(show) -> dict:
 
 def test_recipe_reruns_exactly_the_readers_never_render(recipe):
     _, runs, _ = recipe
-    want = {"fov-one-step": AFTER_SAMPLES,
-            "partition-halves": sorted(["compare", "evaluate", "explore", "train@CNN5D",
-                                        *ONPOLICY_AFTER_CNN5D])}
-    assert {n: r["ran"] for n, r in runs["experiments"].items()} == want
+    ran = {n: r["ran"] for n, r in runs["experiments"].items()}
+    assert ran["fov-one-step"] == AFTER_SAMPLES
+    # the partition reruns its readers and what the retrained CNN5D feeds; the mixed
+    # dataset only when the CNN5D's runs reached other states (DVC skips a stage whose
+    # deps hash as before: on the tiny rooms they may not)
+    halves = sorted(["compare", "evaluate", "explore", "train@CNN5D", *ONPOLICY_AFTER_CNN5D])
+    assert ran["partition-halves"] in (halves, [s for s in halves if s != "dataset_onpolicy@r1"])
+    assert set(ran) == {"fov-one-step", "partition-halves"}
     assert all(r["seconds"] > 0 for r in runs["experiments"].values()) and runs["queue_s"] > 0
 
 
