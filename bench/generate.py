@@ -16,7 +16,7 @@ the DVC cache grew by, per room: 0 with links), "cache_type", "backend",
 "dask_speedup_2_workers" (``bench/cluster.py``'s, null with ``--no-dask``),
 "load_avg_1min" at the start and the end}.
 
-    .venv/bin/python bench/generate.py [--rooms 10] [--cache-type reflink,hardlink,copy]
+    .venv/bin/python bench/generate.py [--rooms 10] [--cache-type hardlink,copy]
                                        [--backend open3d] [--no-dask] [--keep DIR]
 
 Two cores: run it alone (another heavy job halves every figure).
@@ -116,7 +116,7 @@ def dask_speedup() -> float | None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--rooms", type=int, default=10)
-    ap.add_argument("--cache-type", default="reflink,hardlink,copy",
+    ap.add_argument("--cache-type", default="hardlink,copy",
                     help="DVC cache.type of the scratch project (default: as .dvc/config)")
     ap.add_argument("--backend", default=None, help="render.backend (default: params.yaml's)")
     ap.add_argument("--no-dask", action="store_true", help="skip bench/cluster.py's speed-up")
