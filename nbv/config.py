@@ -247,7 +247,7 @@ class Explore:
         known = (*HANDCRAFTED_STRATEGIES, *MODELS)
         for name in self.strategies:
             model, round_name = split_round(name)
-            if round_name is not None and model in CNN_MODELS and round_name:
+            if round_name and model in CNN_MODELS:
                 continue  # an on-policy round's model: Params.validate checks the round
             if name not in known:
                 raise ConfigError(f"{key}.strategies: unknown strategy {name!r} (known: "
