@@ -12,6 +12,7 @@ import copy
 import dataclasses
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -61,6 +62,38 @@ class MLPConfig:
     n_classes: int = N_CLASSES
 
 
+class Dropout(nn.Dropout):
+    """Element-wise dropout (as ``nn.Dropout``) whose mask comes from numpy's PCG64.
+
+    On the CPU torch's own dropout spent about 40% of a training step drawing its
+    Bernoulli mask (21 ns an element here; ``bench/train.py``); PCG64 bytes cost about
+    1.5. Each training call draws one 63-bit seed from torch's default generator, so
+    ``torch.manual_seed`` still fixes every mask. An element is kept when a uniform
+    byte is at least ``round(p * 256)``: the drop probability is ``p`` rounded to a
+    multiple of 1/256 (the paper's 0.5 exactly, its 0.2 as 51/256 = 0.1992). Kept
+    elements are scaled by 256 / (256 - round(256 p)), which keeps the mean; in eval
+    mode the layer is the identity, and off the CPU it is torch's own dropout.
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        drop = round(self.p * 256)            # dropped byte values: 0 .. drop - 1
+        if not self.training or drop == 0:
+            return x
+        if x.device.type != "cpu" or drop >= 256:
+            return super().forward(x)         # torch's own: fast on a GPU
+        seed = int(torch.randint(0, 2 ** 63 - 1, (), dtype=torch.int64))
+        rng = np.random.Generator(np.random.PCG64(seed))
+        # Draw in the memory order of x, so that the product runs at memory speed.
+        channels_last = x.ndim == 4 and not x.is_contiguous() \
+            and x.is_contiguous(memory_format=torch.channels_last)
+        shape = (x.shape[0], *x.shape[2:], x.shape[1]) if channels_last else tuple(x.shape)
+        bits = np.frombuffer(rng.bytes(x.numel()), dtype=np.uint8).reshape(shape)
+        mask = (bits >= np.uint8(drop)).astype(np.float32)
+        mask *= np.float32(256.0 / (256 - drop))
+        m = torch.from_numpy(mask)
+        return x * (m.permute(0, 3, 1, 2) if channels_last else m)
+
+
 class ExHistCNN(nn.Module):
     """Three conv blocks and three fully connected layers; input channels per model.
 
@@ -79,7 +112,7 @@ class ExHistCNN(nn.Module):
                 nn.Conv2d(c_in, c_out, 3, padding=1),
                 nn.BatchNorm2d(c_out),
                 nn.ReLU(inplace=True),
-                nn.Dropout(cfg.conv_dropout),
+                Dropout(cfg.conv_dropout),
                 nn.MaxPool2d(2),
             ))
             c_in = c_out
@@ -87,8 +120,8 @@ class ExHistCNN(nn.Module):
         side = cfg.input_size // 2 ** len(cfg.conv_channels)
         h1, h2 = cfg.fc_hidden
         self.classifier = nn.Sequential(
-            nn.Linear(c_in * side * side, h1), nn.ReLU(inplace=True), nn.Dropout(cfg.fc_dropout),
-            nn.Linear(h1, h2), nn.ReLU(inplace=True), nn.Dropout(cfg.fc_dropout),
+            nn.Linear(c_in * side * side, h1), nn.ReLU(inplace=True), Dropout(cfg.fc_dropout),
+            nn.Linear(h1, h2), nn.ReLU(inplace=True), Dropout(cfg.fc_dropout),
             nn.Linear(h2, cfg.n_classes),
         )
 
@@ -112,7 +145,7 @@ class MLPHead(nn.Module):
             layers.append(nn.Linear(n_in, n_out))
             if cfg.batch_norm:
                 layers.append(nn.BatchNorm1d(n_out))
-            layers += [nn.ReLU(inplace=True), nn.Dropout(cfg.dropout)]
+            layers += [nn.ReLU(inplace=True), Dropout(cfg.dropout)]
             n_in = n_out
         layers.append(nn.Linear(n_in, cfg.n_classes))
         self.net = nn.Sequential(*layers)

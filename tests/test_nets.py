@@ -230,3 +230,34 @@ def test_imagenet_weights_are_fetched_once_into_the_hub_cache(tmp_path, monkeypa
     second = resnet_mod.require_weights("imagenet")
     assert first == second == tmp_path / "hub" / "checkpoints" / "resnet101-63fe2227.pth"
     assert first.read_bytes() == b"weights" and calls == [resnet_mod.IMAGENET_URL]
+
+
+def test_dropout_mask_rate_scale_and_seed():
+    """nbv.nets.Dropout: drops round(256 p) / 256 of the elements, scales the rest so
+    that the mean is kept, follows torch's seed, and is the identity in eval mode."""
+    from nbv.nets import Dropout
+
+    x = torch.ones(64, 32, 32, 32).contiguous(memory_format=torch.channels_last)
+    layer = Dropout(0.2).train()
+    torch.manual_seed(5)
+    a = layer(x)
+    torch.manual_seed(5)
+    b = layer(x)
+    c = layer(x)
+    assert torch.equal(a, b) and not torch.equal(b, c)
+    dropped = float((a == 0).float().mean())
+    assert abs(dropped - 51 / 256) < 0.003                  # 2M elements: sd 0.0003
+    assert set(torch.unique(a).tolist()) == {0.0, float(np.float32(256 / 205))}
+    assert abs(float(a.mean()) - 1.0) < 0.005
+    # the mask follows the elements, whatever their memory layout
+    torch.manual_seed(5)
+    plain = layer(x.contiguous())
+    assert abs(float((plain == 0).float().mean()) - dropped) < 0.003
+    # the gradient is the mask
+    xg = torch.rand(8, 4, 5, 5, requires_grad=True)
+    torch.manual_seed(1)
+    y = layer(xg)
+    y.sum().backward()
+    torch.testing.assert_close(xg.grad, (y / xg).detach())
+    assert torch.equal(layer.eval()(x), x)
+    assert torch.equal(Dropout(0.0).train()(x), x)
