@@ -110,6 +110,8 @@ evaluate:
   num_threads: 0
   max_test_samples: null     # null = the whole test split (and all unseen-room samples)
   unseen_rooms: null         # also scored, never in the dataset; null = explore.rooms, [] = none
+  unseen_per_class: 2500     # unseen-room samples per class (seeded, balanced; F1 standard
+                             # error about 0.005); null = all of the rarest class
 
 explore:                     # the exploration benchmark (docs/exploration.md)
   rooms: [room_003, room_004, room_005, morse]  # held out, never trained on: 4 rooms x 5 starts

@@ -175,6 +175,9 @@ class Evaluate:
     """Rooms that never entered the dataset whose samples every model is also scored
     on (balanced like a split); null = the exploration rooms (``explore.rooms``),
     [] = none."""
+    unseen_per_class: int | None
+    """At most this many unseen-room samples per class (a seeded choice, the same for
+    every model); null = every sample of the rarest class."""
 
     def validate(self, key: str) -> None:
         if self.unseen_rooms is not None and len(set(self.unseen_rooms)) != len(self.unseen_rooms):
@@ -184,6 +187,9 @@ class Evaluate:
             raise ConfigError(f"{key}.batch_size: must be >= 1, got {self.batch_size}")
         if self.num_threads < 0:
             raise ConfigError(f"{key}.num_threads: must be >= 0, got {self.num_threads}")
+        if self.unseen_per_class is not None and self.unseen_per_class < 1:
+            raise ConfigError(f"{key}.unseen_per_class: must be null or >= 1, "
+                              f"got {self.unseen_per_class}")
         if self.max_test_samples is not None and self.max_test_samples < 1:
             raise ConfigError(f"{key}.max_test_samples: must be null or >= 1, "
                               f"got {self.max_test_samples}")

@@ -82,8 +82,9 @@ def main(argv=None) -> None:
     with exit_on(CheckpointError, MissingWeights, ConfigError, DatasetError, SamplesError,
                  ValueError, OSError):
         protocol = _protocol(args.dataset)
+        caps = [c for c in (params.dataset.cap_per_class, cfg.unseen_per_class) if c]
         unseen = (UnseenSamples(args.samples, rooms, params.dataset.train_rooms, seed,
-                                params.dataset.cap_per_class, settings, tcfg.partition)
+                                min(caps) if caps else None, settings, tcfg.partition)
                   if rooms else None)
         device = resolve_device(cfg.device, "evaluate.device")
         for model in tcfg.models:

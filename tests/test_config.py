@@ -53,6 +53,8 @@ def test_project_params_load(params):
      "evaluate.unseen_rooms: 'room_042' is not in rooms"),
     (lambda r: r["evaluate"].update(unseen_rooms=["morse", "morse"]),
      "evaluate.unseen_rooms: a room is listed twice"),
+    (lambda r: r["evaluate"].update(unseen_per_class=0),
+     "evaluate.unseen_per_class: must be null or >= 1"),
     (lambda r: r["dataset"].update(split_by="views"), "dataset.split_by: expected one of"),
 ])
 def test_bad_params_name_the_key(tmp_path, mutate, key):

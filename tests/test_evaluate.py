@@ -1,5 +1,6 @@
 """Test-split metrics against hand-computed examples; the report; the evaluate stage."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -259,6 +260,14 @@ def test_stages_on_real_shards(tmp_path, monkeypatch):
     assert (out / "confusion" / "CNN5D_unseen.png").is_file()
     trained = json.loads((tmp_path / "models" / "CNN5D" / "metrics.json").read_text())
     assert trained["n_train"] == 64
+    # evaluate.unseen_per_class caps the unseen set per class, still balanced
+    assert unseen["n_samples"] > 4 * 3
+    params.evaluate = dataclasses.replace(params.evaluate, unseen_per_class=3)
+    evaluate_stage.main(["--models-dir", str(tmp_path / "models"), "--dataset", str(dataset),
+                         "--samples", str(samples), "--out", str(out)])
+    capped = json.loads((out / "metrics.json").read_text())["unseen"]
+    assert capped["n_samples"] == 12
+    assert [sum(row) for row in capped["models"]["CNN5D"]["confusion"]] == [3, 3, 3, 3]
     # a training room among the unseen rooms stops the stage, naming the key
     params.unseen_rooms = ("room_x", "room_a")
     with pytest.raises(SystemExit, match="evaluate.unseen_rooms: 'room_a' is a training room"):

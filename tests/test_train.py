@@ -315,7 +315,8 @@ def fake_params(**train_changes):
         samples=params_section("samples"),
         train=config(**train_changes),
         evaluate=EvaluateConfig(batch_size=32, device="cpu", num_threads=1,
-                                max_test_samples=None, unseen_rooms=None))
+                                max_test_samples=None, unseen_rooms=None,
+                                unseen_per_class=None))
 
 
 def patch_stage(monkeypatch, module, params, seed=0):
