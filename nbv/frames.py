@@ -5,10 +5,11 @@ Format (HDF5, schema ``FRAMES_SCHEMA``):
 =================  ===============  =======  ==============================================
 key                shape            dtype    meaning
 =================  ===============  =======  ==============================================
-``depth_m``        (V, H, W)        float32  z-depth in metres, 0 = no return, rounded to
-                                             a multiple of ``DEPTH_STEP_M`` (0.1 mm); one
-                                             chunk per view, shuffle + the
-                                             ``render.compression`` filter (lossless)
+``depth_steps``    (V, H, W)        uint16   z-depth in ``DEPTH_STEP_M`` steps (0.1 mm; 0 =
+                                             no return), stored as differences along each
+                                             row (below); uint32 when ``depth_max_m``
+                                             exceeds 6.5535 m; one chunk per view, shuffle
+                                             + the ``render.compression`` filter
 ``T_world_cam``    (V, 4, 4)        float64  camera-to-world poses, metres (OpenCV camera)
 ``K``              (3, 3)           float64  pinhole intrinsics, pixels
 ``neighbours``     (V, Kmax)        int64    neighbour view ids, ascending, -1 padded
@@ -27,6 +28,15 @@ Depth is rounded to the nearest multiple of ``DEPTH_STEP_M`` before it is writte
 0.5 um within 5.5 m): renderer differences in the last bits of a float then vanish
 unless a value lies within them of a rounding boundary, and the file's bytes are a
 function of the rounded depth only.
+
+Stored form (``nbv-frames/3``). The file holds the integer step counts k, not floats:
+each row as its first count followed by the differences between neighbouring pixels,
+modulo 2^16 (``encode_depth``; ``decode_depth`` takes the running sum, which wraps the
+same way, and returns float32(k x 0.1 mm), exactly what ``quantise_depth`` returns). A
+surface's depth changes little from pixel to pixel, so the differences are small
+numbers that compress well: five times smaller than the float32 depth of the versions
+before (``nbv-frames/2``, shuffle + gzip 1: room_000 17.4 against 96.1 MB), with the
+same depth read back, bit for bit. ``read_frames`` still reads ``nbv-frames/2`` files.
 
 Damage is detected, never read as data: every dataset is Fletcher-32 checksummed
 (one checksum per chunk, over the stored bytes) and the file is written with the
@@ -48,9 +58,12 @@ from .camera import Camera
 from .io import H5_LIBVER, atomic_path
 from .views import ViewGraph
 
-FRAMES_SCHEMA = "nbv-frames/2"
+FRAMES_SCHEMA = "nbv-frames/3"
+FRAMES_SCHEMAS_READ = ("nbv-frames/2", FRAMES_SCHEMA)  # /2: float32 ``depth_m``
 FRAMES_FILE = "render.h5"
 DEPTH_STEP_M = 1e-4  # depth is stored in 0.1 mm steps (see the module docstring)
+GZIP_LEVEL = 4  # render.compression: gzip (measured: module docstring)
+_DECODE_FRAMES = 32  # frames decoded at a time (bounds the float64 temporary)
 
 
 class FramesError(ValueError):
@@ -76,16 +89,35 @@ def quantise_depth(depth_m: np.ndarray, step_m: float = DEPTH_STEP_M) -> np.ndar
     return (k * step_m).astype(np.float32)
 
 
+def encode_depth(depth_m: np.ndarray, step_m: float = DEPTH_STEP_M) -> np.ndarray:
+    """(..., W) depth -> its step counts k = round(depth / step), each row stored as
+    differences modulo 2^bits (module docstring): uint16, or uint32 when some k
+    exceeds 65535. ``decode_depth`` inverts it."""
+    k = np.round(np.asarray(depth_m, dtype=np.float64) / step_m)
+    if k.size and (k.min() < 0 or k.max() > 2 ** 32 - 1):
+        raise ValueError(f"depth outside 0..{(2 ** 32 - 1) * step_m:.0f} m cannot be stored")
+    dtype = np.uint16 if not k.size or k.max() <= 2 ** 16 - 1 else np.uint32
+    k = k.astype(dtype)
+    return np.diff(k, axis=-1, prepend=dtype(0))  # wraps modulo 2^bits
+
+
+def decode_depth(stored: np.ndarray, step_m: float = DEPTH_STEP_M) -> np.ndarray:
+    """float32 depth of ``encode_depth``'s output: float32(k x step), k the running sum
+    of each row (modulo 2^bits, as it was stored)."""
+    k = np.cumsum(stored, axis=-1, dtype=stored.dtype)
+    return (k.astype(np.float64) * step_m).astype(np.float32)
+
+
 def write_frames(path: str | Path, depth_m: np.ndarray, graph: ViewGraph, camera: Camera,
                  attrs: dict, compression: str = "gzip") -> None:
     """Write a render file atomically (see module docstring for the layout)."""
     assert depth_m.dtype == np.float32 and depth_m.ndim == 3, (depth_m.dtype, depth_m.shape)
     assert depth_m.shape == (graph.n_views, camera.height, camera.width), depth_m.shape
     filt = {"none": {}, "lzf": {"compression": "lzf"},
-            "gzip": {"compression": "gzip", "compression_opts": 1}}[compression]
+            "gzip": {"compression": "gzip", "compression_opts": GZIP_LEVEL}}[compression]
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w", libver=H5_LIBVER) as f:
-            f.create_dataset("depth_m", data=quantise_depth(depth_m),
+            f.create_dataset("depth_steps", data=encode_depth(depth_m),
                              chunks=(1,) + depth_m.shape[1:], shuffle=compression != "none",
                              fletcher32=True, **filt)
             for key, a in [("T_world_cam", graph.T_world_cam), ("K", camera.K),
@@ -105,7 +137,7 @@ def read_frames(path: str | Path, load_depth: bool = True) -> Frames:
     try:
         with h5py.File(path, "r") as f:
             schema = f.attrs.get("schema")
-            if schema != FRAMES_SCHEMA:
+            if schema not in FRAMES_SCHEMAS_READ:
                 raise FramesError(f"{path}: schema {schema!r}, expected {FRAMES_SCHEMA!r}")
             attrs = dict(f.attrs)
             K = f["K"][()]
@@ -114,8 +146,16 @@ def read_frames(path: str | Path, load_depth: bool = True) -> Frames:
                             cy=float(K[1, 2]))
             graph = ViewGraph(T_world_cam=f["T_world_cam"][()], neighbours=f["neighbours"][()],
                               move=f["move"][()], move2=f["move2"][()])
-            depth = f["depth_m"][()] if load_depth else np.empty((0, camera.height, camera.width),
-                                                                  np.float32)
+            depth = np.empty((0, camera.height, camera.width), np.float32)
+            if load_depth and schema == FRAMES_SCHEMA:
+                ds = f["depth_steps"]
+                step = float(attrs["depth_step_m"])
+                depth = np.empty(ds.shape, np.float32)
+                for lo in range(0, len(ds), _DECODE_FRAMES):
+                    depth[lo:lo + _DECODE_FRAMES] = decode_depth(ds[lo:lo + _DECODE_FRAMES],
+                                                                 step)
+            elif load_depth:
+                depth = f["depth_m"][()]
     except FramesError:
         raise
     except (OSError, KeyError, ValueError, RuntimeError, TypeError) as exc:

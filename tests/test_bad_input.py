@@ -73,7 +73,7 @@ def files(tmp_path_factory, small_camera):
     train_model("CNNDepth", quadrant_data(32, 1, 0), quadrant_data(16, 1, 1), config(epochs=1),
                 root / "model", seed=7, progress=False)
     return {
-        "render": (render, read_frames, FramesError, _frames_content, "depth_m"),
+        "render": (render, read_frames, FramesError, _frames_content, "depth_steps"),
         "samples": (samples, read_samples, SamplesError, _arrays_content, "utility_map"),
         "shard": (shard, read_shard, ShardError, _arrays_content, "utility_map"),
         "checkpoint": (root / "model" / "model.pt", load_checkpoint, CheckpointError,

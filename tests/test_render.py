@@ -5,7 +5,15 @@ import numpy as np
 import pytest
 
 from nbv.camera import Camera
-from nbv.frames import DEPTH_STEP_M, FramesError, quantise_depth, read_frames, write_frames
+from nbv.frames import (
+    DEPTH_STEP_M,
+    FramesError,
+    decode_depth,
+    encode_depth,
+    quantise_depth,
+    read_frames,
+    write_frames,
+)
 from nbv.render import make_renderer, render_views
 from nbv.scenes import load_mesh_file
 from nbv.views import make_view_graph
@@ -115,5 +123,51 @@ def test_frames_round_trip_and_errors(tmp_path, small_camera):
         f.attrs["schema"] = "nbv-frames/0"
     with pytest.raises(FramesError, match="render.h5: schema 'nbv-frames/0'"):
         read_frames(path)
+
+
+def test_stored_depth_steps_decode_to_the_quantised_depth():
+    """encode_depth/decode_depth: row differences of the 0.1 mm step counts, modulo
+    2^16, give back quantise_depth's floats bit for bit, jumps from 0 (no return) to
+    the far range and back included; past 6.5535 m the counts are uint32."""
+    rng = np.random.default_rng(1)
+    depth = rng.uniform(0.1, 5.5, (3, 7, 50)).astype(np.float32)
+    depth[:, :, ::7] = 0.0                       # no return next to far surfaces
+    depth[0, 0, :4] = [5.5, 0.0, 5.5, 0.1]
+    stored = encode_depth(depth)
+    assert stored.dtype == np.uint16 and stored.shape == depth.shape
+    assert np.array_equal(decode_depth(stored), quantise_depth(depth))
+    k = np.round(depth.astype(np.float64) / DEPTH_STEP_M).astype(np.int64)
+    assert stored[0, 0, 1] == (k[0, 0, 1] - k[0, 0, 0]) % 2 ** 16  # a difference, wrapped
+    far = np.array([[0.0, 9.99, 6.5536, 0.2]], np.float32)
+    wide = encode_depth(far)
+    assert wide.dtype == np.uint32
+    assert np.array_equal(decode_depth(wide), quantise_depth(far))
+    with pytest.raises(ValueError, match="cannot be stored"):
+        encode_depth(np.array([[-1.0]], np.float32))
+
+
+def test_render_file_reads_the_previous_schema(tmp_path, small_camera):
+    """An nbv-frames/2 file (float32 ``depth_m``) reads as before; the new file holds
+    uint16 step differences and the same depth; it is smaller."""
+    graph = make_view_graph([0, 0, 1.5], subdivisions=1, neighbour_radius_m=0.15)
+    rng = np.random.default_rng(2)
+    depth = np.repeat(np.linspace(1.0, 3.0, 80, dtype=np.float32)[None, None], 60, axis=1)
+    depth = np.repeat(depth, graph.n_views, axis=0) + rng.uniform(0, 0.01, (graph.n_views, 60, 80)
+                                                                  ).astype(np.float32)
+    new = tmp_path / "render.h5"
+    write_frames(new, depth, graph, small_camera, {"room": "r"})
+    old = tmp_path / "old.h5"
+    with h5py.File(new, "r") as src, h5py.File(old, "w") as f:
+        for key in ("T_world_cam", "K", "neighbours", "move", "move2"):
+            f.create_dataset(key, data=src[key][()])
+        f.attrs.update({**src.attrs, "schema": "nbv-frames/2"})
+        f.create_dataset("depth_m", data=quantise_depth(depth), chunks=(1, 60, 80),
+                         shuffle=True, compression="gzip", compression_opts=1)
+        assert src["depth_steps"].dtype == np.uint16
+    a, b = read_frames(new), read_frames(old)
+    assert np.array_equal(a.depth_m, b.depth_m) and a.attrs["schema"] == "nbv-frames/3"
+    assert np.array_equal(a.depth_m, quantise_depth(depth))
+    assert new.stat().st_size < old.stat().st_size
+
 
 # A failure in the middle of write_frames: tests/test_atomic.py.
