@@ -33,7 +33,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
-import h5py
 import numpy as np
 
 from . import __version__, design
@@ -42,7 +41,7 @@ from .config import Dataset as DatasetConfig
 from .io import write_json
 from .names import DIRECTIONS
 from .onpolicyfile import read_onpolicy, read_rounds
-from .samplefile import MAX_HISTORY, SAMPLES_FILE, SamplesError, read_samples
+from .samplefile import MAX_HISTORY, SAMPLES_FILE, read_rows, read_samples
 from .shards import ONPOLICY_FIELDS, SCHEMA, SHARD_SCHEMA, SPLITS, write_shard
 
 MANIFEST_FILE = "manifest.json"
@@ -367,15 +366,6 @@ def params_hash(cfg: DatasetConfig, seed: int, depth_max_m: float,
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
-def _read_block(path: Path, key: str, lo: int, hi: int) -> np.ndarray:
-    try:
-        with h5py.File(path, "r") as f:
-            return f[key][lo:hi]
-    except (OSError, KeyError, ValueError, RuntimeError, TypeError) as exc:
-        raise SamplesError(f"{path}: unreadable or truncated samples file, or a checksum failed "
-                           f"({type(exc).__name__}: {exc})") from None
-
-
 class _SplitWriter:
     """Buffers one split's samples in order and writes a shard every ``shard_size``."""
 
@@ -464,7 +454,7 @@ def _neighbourhood_parts(pool: Pool, r: int, which: np.ndarray):
         if not len(sel):
             continue
         hi = int(pool.row[sel].max()) + 1
-        block = {k: _read_block(path, k, lo, hi) for k in ("utility", "utility_map")}
+        block = read_rows(path, ("utility", "utility_map"), lo, hi)
         for si, s in enumerate(SPLITS):
             mine = sel[which[sel] == si]
             local = pool.row[mine] - lo
@@ -748,7 +738,7 @@ def _onpolicy_parts(opool: OnpolicyPool, fi: int, which: np.ndarray, views_n: di
         if not len(sel):
             continue
         hi = int(opool.row[sel].max()) + 1
-        block = {k: _read_block(path, k, lo, hi) for k in ("utility", "utility_map")}
+        block = read_rows(path, ("utility", "utility_map"), lo, hi)
         for si, s in enumerate(SPLITS):
             mine = sel[which[sel] == si]
             n, local = len(mine), opool.row[mine] - lo

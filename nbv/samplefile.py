@@ -17,7 +17,9 @@ key               shape            dtype    meaning
 ``n_tied``        (N,)             int8     number of directions sharing the best gain
 ``all_zero``      (N,)             bool     every existing direction has gain 0
 ``utility_map``   (N, 110, 120)    uint8    binary utility map, 1 = unexplored, row 0 = top
+                                            (stored as ``utility_bits``, below)
 ``utility``       (N, 64, 64)      float32  utility map resized with INTER_AREA, in [0, 1]
+                                            (not stored: computed from the map on reading)
 ``depth``         (V, 64, 64)      float32  each view's depth resized with INTER_AREA, metres
 ``scaled_depth``  (V, 64, 64)      float32  each view's depth in its frustum box, metres
 ================  ===============  =======  ===================================================
@@ -33,6 +35,15 @@ from its implied one (so files at the defaults are those of earlier versions).
 ``read_samples(path, expect=...)`` refuses a file whose settings differ from
 ``expect`` (SamplesError naming the parameter).
 
+Stored form (``nbv-samples/2``). The table lists what ``read_samples`` returns. On
+disk the binary map is ``utility_bits`` (N, 110, 15) uint8, each row packed eight
+pixels to a byte (``np.packbits``, big-endian bit order) and gzipped (level 4), and the
+network input ``utility`` is not stored at all: it is the map's INTER_AREA resize
+(``nbv.utility.utility_inputs``), which ``read_samples`` and ``read_rows`` compute as the
+samples stage did, the same floats. Measured on room_000 (23,964 samples): the map 1.7
+MB against 11.3 MB as bytes, and the file 6.8 MB against 35.8 MB for ``nbv-samples/1``
+(which both readers still read).
+
 Every dataset is Fletcher-32 checksummed and the file uses the HDF5 1.10 format
 (checksummed metadata), so a flipped byte or a truncated file is a SamplesError
 naming the file, never data.
@@ -47,10 +58,14 @@ import numpy as np
 
 from . import __version__, design
 from .io import H5_LIBVER, atomic_path
-from .utility import INPUT_SIZE, MAP_H, MAP_W, MapGeometry
+from .utility import INPUT_SIZE, MAP_H, MAP_W, MapGeometry, utility_inputs
 
-SAMPLES_SCHEMA = "nbv-samples/1"
+SAMPLES_SCHEMA = "nbv-samples/2"
+SAMPLES_SCHEMAS_READ = ("nbv-samples/1", SAMPLES_SCHEMA)  # /1: every key stored as is
 SAMPLES_FILE = "samples.h5"
+PACKED_KEY = "utility_bits"  # utility_map on disk (module docstring)
+DERIVED_KEYS = ("utility",)  # computed from utility_map on reading, never stored
+_GZIP_LEVEL = 4
 MAX_HISTORY = 10
 
 SAMPLE_KEYS = {  # key: (dtype, per-sample shape or None for per-view arrays)
@@ -94,15 +109,20 @@ def write_samples(path: str | Path, arrays: dict[str, np.ndarray], attrs: dict) 
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w", libver=H5_LIBVER) as f:
             for key, (dtype, shape) in schema(design.of(attrs)).items():
+                if key in DERIVED_KEYS:
+                    continue
                 a = np.asarray(arrays[key])
                 assert a.dtype == dtype and a.shape[1:] == shape, (key, a.dtype, a.shape)
                 if key in SAMPLE_KEYS:
                     assert len(a) == n, (key, a.shape, n)
+                if key == "utility_map":
+                    key, a = PACKED_KEY, np.packbits(a, axis=-1)
                 big = a.ndim >= 3
                 chunks = ((min(len(a), 256),) + a.shape[1:] if big else a.shape) if len(a) else None
                 f.create_dataset(key, data=a, compression="gzip" if big else None,
-                                 compression_opts=1 if big else None, shuffle=big,
-                                 chunks=chunks, fletcher32=bool(len(a)))
+                                 compression_opts=_GZIP_LEVEL if big else None,
+                                 shuffle=big and a.dtype.itemsize > 1, chunks=chunks,
+                                 fletcher32=bool(len(a)))
             f.attrs.update({"schema": SAMPLES_SCHEMA, "code_version": __version__, **attrs})
 
 
@@ -115,7 +135,7 @@ def read_samples(path: str | Path, keys=None, expect=None) -> tuple[dict[str, np
         raise SamplesError(f"{path}: samples file not found (run the samples stage)")
     try:
         with h5py.File(path, "r") as f:
-            if f.attrs.get("schema") != SAMPLES_SCHEMA:
+            if f.attrs.get("schema") not in SAMPLES_SCHEMAS_READ:
                 raise SamplesError(f"{path}: schema {f.attrs.get('schema')!r}, "
                                    f"expected {SAMPLES_SCHEMA!r}")
             attrs = dict(f.attrs)
@@ -125,10 +145,45 @@ def read_samples(path: str | Path, keys=None, expect=None) -> tuple[dict[str, np
                     raise SamplesError(f"{path}: made with other settings: {diff[0]} (rerun the "
                                        "samples stage)")
             keys = [*SAMPLE_KEYS, *VIEW_KEYS] if keys is None else list(keys)
-            arrays = {k: f[k][()] for k in keys}
+            arrays = _rows(f, keys, slice(None))
     except SamplesError:
         raise
     except (OSError, KeyError, ValueError, RuntimeError, TypeError) as exc:
         raise SamplesError(f"{path}: unreadable or truncated samples file, or a checksum failed "
                            f"({type(exc).__name__}: {exc})") from None
     return arrays, attrs
+
+
+def _rows(f: h5py.File, keys, rows: slice) -> dict[str, np.ndarray]:
+    """``keys`` of the open file ``f`` (a samples or on-policy file, any schema) for
+    ``rows`` of the per-sample arrays: the packed map unpacked, the derived input
+    computed from it (module docstring)."""
+    out: dict[str, np.ndarray] = {}
+    want = list(keys)
+    for k in want:
+        if k == "utility_map" or (k in DERIVED_KEYS and k not in f):
+            if "utility_map" not in out:
+                if PACKED_KEY in f:
+                    width = schema(design.of(dict(f.attrs)))["utility_map"][1][1]
+                    out["utility_map"] = np.unpackbits(f[PACKED_KEY][rows], axis=-1,
+                                                       count=width)
+                else:
+                    out["utility_map"] = f["utility_map"][rows]
+            if k in DERIVED_KEYS:
+                out[k] = utility_inputs(out["utility_map"],
+                                        int(design.of(dict(f.attrs))["input_size"]))
+        elif k in VIEW_KEYS or k in SAMPLE_KEYS or k in f:
+            out[k] = f[k][()] if k in VIEW_KEYS else f[k][rows]
+    return {k: out[k] for k in want}
+
+
+def read_rows(path: str | Path, keys, lo: int, hi: int) -> dict[str, np.ndarray]:
+    """Rows lo..hi-1 of the per-sample ``keys`` of a samples or on-policy file (the
+    stored form of either schema read as ``read_samples`` returns it); SamplesError
+    naming the file when it is unreadable."""
+    try:
+        with h5py.File(path, "r") as f:
+            return _rows(f, keys, slice(lo, hi))
+    except (OSError, KeyError, ValueError, RuntimeError, TypeError) as exc:
+        raise SamplesError(f"{path}: unreadable or truncated samples file, or a checksum failed "
+                           f"({type(exc).__name__}: {exc})") from None

@@ -149,6 +149,22 @@ def utility_input(utility_map: np.ndarray, size: int = INPUT_SIZE) -> np.ndarray
     return np.clip(resize_input(utility_map, size), 0.0, 1.0)
 
 
+def utility_inputs(utility_maps: np.ndarray, size: int = INPUT_SIZE) -> np.ndarray:
+    """(N, size, size) float32: ``utility_input`` of each of (N, H, W) maps, four at a
+    time as the channels of one image (OpenCV's INTER_AREA takes at most four; each
+    channel is resized on its own, to the same floats, ``tests/test_utility.py``), which
+    costs about 60% of one call a map."""
+    maps = np.asarray(utility_maps)
+    out = np.empty((len(maps), size, size), np.float32)
+    for lo in range(0, len(maps), 4):
+        block = np.ascontiguousarray(maps[lo:lo + 4].transpose(1, 2, 0), dtype=np.float32)
+        if block.shape[2] == 1:
+            block = block[:, :, 0]
+        r = cv2.resize(block, (size, size), interpolation=cv2.INTER_AREA)
+        out[lo:lo + 4] = (r[None] if r.ndim == 2 else r.transpose(2, 0, 1))
+    return np.clip(out, 0.0, 1.0, out=out)
+
+
 def scaled_depth_box(camera: Camera, size: int = INPUT_SIZE,
                      geometry: MapGeometry = DEFAULT_MAP) -> tuple[int, int, int, int]:
     """(row0, row1, col0, col1) of the box the camera frustum covers in a size x size

@@ -74,7 +74,7 @@ def files(tmp_path_factory, small_camera):
                 root / "model", seed=7, progress=False)
     return {
         "render": (render, read_frames, FramesError, _frames_content, "depth_steps"),
-        "samples": (samples, read_samples, SamplesError, _arrays_content, "utility_map"),
+        "samples": (samples, read_samples, SamplesError, _arrays_content, "utility_bits"),
         "shard": (shard, read_shard, ShardError, _arrays_content, "utility_map"),
         "checkpoint": (root / "model" / "model.pt", load_checkpoint, CheckpointError,
                        _checkpoint_content, None),

@@ -311,3 +311,41 @@ def test_input_size_changes_the_inputs_only(room, default_views, small_camera):
     v = view_inputs(room["depth"][:3], small_camera, 32, DEFAULT_MAP)
     assert v["depth"].shape == v["scaled_depth"].shape == (3, 32, 32)
     assert v["depth"].max() > 0
+
+
+def test_samples_file_stores_packed_maps_and_derives_the_input(tmp_path):
+    """nbv-samples/2 on disk: ``utility_bits`` (the binary map packed 8 pixels a byte)
+    and no ``utility``; ``read_samples`` and ``read_rows`` give back the map and the
+    network input the samples stage computed (utility_input of the map), the same
+    floats; an nbv-samples/1 file (every key stored) reads the same arrays."""
+    import h5py
+
+    from nbv.samplefile import read_rows, read_samples, write_samples
+    from nbv.utility import utility_input
+
+    from .fixtures_samples import synthetic_room_arrays
+
+    arrays = synthetic_room_arrays("room_a", 12, 3, 0)
+    arrays["utility"] = np.stack([utility_input(m) for m in arrays["utility_map"]])
+    attrs = {"room": "room_a", "n_views": 12, "seed": 0, "params_hash": "x", "depth_max_m": 5.5}
+    new = tmp_path / "new.h5"
+    write_samples(new, arrays, attrs)
+    n, (h, w) = len(arrays["view"]), arrays["utility_map"].shape[1:]
+    with h5py.File(new, "r") as f:
+        assert f.attrs["schema"] == "nbv-samples/2"
+        assert "utility" not in f and "utility_map" not in f
+        assert f["utility_bits"].shape == (n, h, -(-w // 8)) and f["utility_bits"].dtype == np.uint8
+    got, _ = read_samples(new)
+    for k, a in arrays.items():
+        assert np.array_equal(got[k], a), k
+    block = read_rows(new, ("utility", "utility_map"), 2, 7)
+    assert np.array_equal(block["utility"], arrays["utility"][2:7])
+    assert np.array_equal(block["utility_map"], arrays["utility_map"][2:7])
+    old = tmp_path / "old.h5"
+    with h5py.File(old, "w") as f:
+        for k, a in arrays.items():
+            f.create_dataset(k, data=a)
+        f.attrs.update({**attrs, "schema": "nbv-samples/1"})
+    again, _ = read_samples(old)
+    assert all(np.array_equal(again[k], a) for k, a in arrays.items())
+    assert new.stat().st_size < old.stat().st_size

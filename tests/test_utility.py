@@ -14,6 +14,7 @@ from nbv.utility import (
     scaled_depth_input,
     triangle_masks,
     utility_input,
+    utility_inputs,
 )
 
 DEFAULT_CAMERA = Camera(640, 480, 520.40, 520.93, 310.12, 265.40)
@@ -74,6 +75,23 @@ def test_resize_input_is_area_average():
     u = utility_input(umap)
     assert resize_input(umap).max() > 1  # float32 area averaging overshoots; the input is clipped
     assert 0 < u[0, 32] < 1 and u[0, 31] == pytest.approx(1) and u[0, 33] == 0
+
+
+@pytest.mark.parametrize("n", [1, 3, 4, 9])
+def test_utility_inputs_of_many_maps_equal_one_at_a_time(n):
+    """utility_inputs (four maps a call as channels) gives utility_input's floats for
+    every map, whatever the count; on random, blocky and edge-on-grid maps, at the
+    default and another map geometry and input size."""
+    rng = np.random.default_rng(n)
+    for shape, size in (((110, 120), 64), ((80, 92), 32)):
+        maps = (rng.random((n, *shape)) < 0.4).astype(np.uint8)
+        maps[0, :, : shape[1] // 2 + 1] = 1                  # an edge off the output grid
+        blocky = np.kron(rng.random((n, 11, 12)) < 0.5, np.ones((10, 10), np.uint8))
+        maps[:, :110, :120] |= blocky[:, : shape[0], : shape[1]].astype(np.uint8)
+        got = utility_inputs(maps, size)
+        assert got.shape == (n, size, size) and got.dtype == np.float32
+        for m, g in zip(maps, got):
+            np.testing.assert_array_equal(g, utility_input(m, size))
 
 
 def test_scaled_depth_box_of_the_default_camera():
