@@ -63,7 +63,7 @@ FRAMES_SCHEMAS_READ = ("nbv-frames/2", FRAMES_SCHEMA)  # /2: float32 ``depth_m``
 FRAMES_FILE = "render.h5"
 DEPTH_STEP_M = 1e-4  # depth is stored in 0.1 mm steps (see the module docstring)
 GZIP_LEVEL = 4  # render.compression: gzip (measured: module docstring)
-_DECODE_FRAMES = 32  # frames decoded at a time (bounds the float64 temporary)
+_DECODE_FRAMES = 32  # frames encoded or decoded at a time (bounds the temporaries)
 
 
 class FramesError(ValueError):
@@ -89,22 +89,45 @@ def quantise_depth(depth_m: np.ndarray, step_m: float = DEPTH_STEP_M) -> np.ndar
     return (k * step_m).astype(np.float32)
 
 
-def encode_depth(depth_m: np.ndarray, step_m: float = DEPTH_STEP_M) -> np.ndarray:
+def steps_dtype(depth_m: np.ndarray, step_m: float = DEPTH_STEP_M) -> type:
+    """uint16 when every step count round(depth / step) fits it, else uint32."""
+    top = float(np.round(float(np.max(depth_m, initial=0.0)) / step_m))
+    return np.uint16 if top <= 2 ** 16 - 1 else np.uint32
+
+
+def encode_depth(depth_m: np.ndarray, step_m: float = DEPTH_STEP_M,
+                 dtype: type | None = None) -> np.ndarray:
     """(..., W) depth -> its step counts k = round(depth / step), each row stored as
-    differences modulo 2^bits (module docstring): uint16, or uint32 when some k
-    exceeds 65535. ``decode_depth`` inverts it."""
+    differences modulo 2^bits (module docstring), in ``dtype`` (None:
+    ``steps_dtype``). ``decode_depth`` inverts it."""
     k = np.round(np.asarray(depth_m, dtype=np.float64) / step_m)
     if k.size and (k.min() < 0 or k.max() > 2 ** 32 - 1):
         raise ValueError(f"depth outside 0..{(2 ** 32 - 1) * step_m:.0f} m cannot be stored")
-    dtype = np.uint16 if not k.size or k.max() <= 2 ** 16 - 1 else np.uint32
+    dtype = steps_dtype(depth_m, step_m) if dtype is None else dtype
+    if k.size and k.max() > np.iinfo(dtype).max:
+        raise ValueError(f"depth step counts up to {k.max():.0f} do not fit {np.dtype(dtype)}")
     k = k.astype(dtype)
     return np.diff(k, axis=-1, prepend=dtype(0))  # wraps modulo 2^bits
 
 
+def _depth_table(step_m: float) -> np.ndarray:
+    """float32(k x step) for every uint16 k, computed as ``quantise_depth`` does."""
+    return (np.arange(2 ** 16, dtype=np.float64) * step_m).astype(np.float32)
+
+
+_TABLES: dict[float, np.ndarray] = {}
+
+
 def decode_depth(stored: np.ndarray, step_m: float = DEPTH_STEP_M) -> np.ndarray:
     """float32 depth of ``encode_depth``'s output: float32(k x step), k the running sum
-    of each row (modulo 2^bits, as it was stored)."""
+    of each row (modulo 2^bits, as it was stored); uint16 counts through a table of the
+    65,536 values."""
     k = np.cumsum(stored, axis=-1, dtype=stored.dtype)
+    if k.dtype == np.uint16:
+        table = _TABLES.get(step_m)
+        if table is None:
+            table = _TABLES[step_m] = _depth_table(step_m)
+        return table[k]
     return (k.astype(np.float64) * step_m).astype(np.float32)
 
 
@@ -117,9 +140,13 @@ def write_frames(path: str | Path, depth_m: np.ndarray, graph: ViewGraph, camera
             "gzip": {"compression": "gzip", "compression_opts": GZIP_LEVEL}}[compression]
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w", libver=H5_LIBVER) as f:
-            f.create_dataset("depth_steps", data=encode_depth(depth_m),
-                             chunks=(1,) + depth_m.shape[1:], shuffle=compression != "none",
-                             fletcher32=True, **filt)
+            dtype = steps_dtype(depth_m)
+            ds = f.create_dataset("depth_steps", shape=depth_m.shape, dtype=dtype,
+                                  chunks=(1,) + depth_m.shape[1:],
+                                  shuffle=compression != "none", fletcher32=True, **filt)
+            for lo in range(0, len(depth_m), _DECODE_FRAMES):  # bounds the float64 temporary
+                ds[lo:lo + _DECODE_FRAMES] = encode_depth(depth_m[lo:lo + _DECODE_FRAMES],
+                                                          dtype=dtype)
             for key, a in [("T_world_cam", graph.T_world_cam), ("K", camera.K),
                            ("neighbours", graph.neighbours), ("move", graph.move),
                            ("move2", graph.move2)]:

@@ -144,6 +144,19 @@ def test_stored_depth_steps_decode_to_the_quantised_depth():
     assert np.array_equal(decode_depth(wide), quantise_depth(far))
     with pytest.raises(ValueError, match="cannot be stored"):
         encode_depth(np.array([[-1.0]], np.float32))
+    with pytest.raises(ValueError, match="do not fit uint16"):
+        encode_depth(far, dtype=np.uint16)
+
+
+def test_render_file_past_6_5_m_stores_uint32_steps(tmp_path, small_camera):
+    graph = make_view_graph([0, 0, 1.5], subdivisions=1, neighbour_radius_m=0.15)
+    depth = np.random.default_rng(3).uniform(0, 9, (graph.n_views, 60, 80)).astype(np.float32)
+    depth[0, 0, 0] = 9.5                             # k = 95,000 > 65,535
+    path = tmp_path / "render.h5"
+    write_frames(path, depth, graph, small_camera, {"room": "r"})
+    with h5py.File(path, "r") as f:
+        assert f["depth_steps"].dtype == np.uint32
+    assert np.array_equal(read_frames(path).depth_m, quantise_depth(depth))
 
 
 def test_render_file_reads_the_previous_schema(tmp_path, small_camera):
