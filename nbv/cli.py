@@ -44,7 +44,7 @@ def show_sample(args) -> Path:
     from .config import load_params
     from .frames import FRAMES_FILE, read_frames
     from .room_volume import DOME_FILE, read_dome
-    from .samplefile import SAMPLES_FILE
+    from .samplefile import SAMPLES_FILE, read_rows
     from .viz import sample_png
     from .volume import OCCUPIED, empty_state, integrate, sphere_free_voxels
 
@@ -54,10 +54,11 @@ def show_sample(args) -> Path:
         raise ValueError(f"{path}: samples file not found (run the samples stage)")
     with h5py.File(path, "r") as f:
         n = len(f["view"])
-        if not 0 <= args.index < n:
-            raise ValueError(f"index {args.index} not in 0..{n - 1} ({path})")
-        s = {k: f[k][args.index] for k in ("view", "level", "combination", "history", "gains",
-                                           "label", "utility_map")}
+    if not 0 <= args.index < n:
+        raise ValueError(f"index {args.index} not in 0..{n - 1} ({path})")
+    s = {k: a[0] for k, a in read_rows(path, ("view", "level", "combination", "history",
+                                               "gains", "label", "utility_map"),
+                                        args.index, args.index + 1).items()}
     frames = read_frames(Path(args.renders) / args.room / FRAMES_FILE)
     grid, dome = read_dome(Path(args.samples) / args.room / DOME_FILE)
     v = int(s["view"])
