@@ -186,6 +186,10 @@ stages:
         - train.target
         - train.soft_temperature
         - train.partition
+        - train.seed
+        - train.lr_schedule
+        - train.patience
+        - train.select
         - samples.map_fov_deg
         - samples.map_step_deg
         - samples.lookahead
@@ -373,6 +377,10 @@ stages:
         - train.target
         - train.soft_temperature
         - train.partition
+        - train.seed
+        - train.lr_schedule
+        - train.patience
+        - train.select
         - samples.map_fov_deg
         - samples.map_step_deg
         - samples.lookahead

@@ -103,6 +103,11 @@ train:
   soft_temperature: 0.25     # soft target only: small = close to the label, large = uniform
   partition: triangles       # direction masks of CNN4D/CNN5D/MLP4D/MLP5D inputs and BaseGain:
                              # triangles (the paper's) | halves (overlapping, as BaseGainRec)
+  seed: 0                    # training replicate: 0 = the seeds of base.seed and the model's
+                             # name; 1, 2, ... = other seeds, same data (README "Seeds")
+  lr_schedule: constant      # constant (the paper) | cosine (lr -> 0 over the epochs' steps)
+  patience: null             # stop after this many epochs without a lower validation loss
+  select: val_acc            # the epoch kept: val_acc (the paper) | val_loss
 
 evaluate:
   batch_size: 256

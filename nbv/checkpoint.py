@@ -62,10 +62,12 @@ class ModelSkipped(Exception):
 # --------------------------------------------------------------------------- #
 # Seeds and devices
 # --------------------------------------------------------------------------- #
-def model_seed(base_seed: int, model: str) -> int:
+def model_seed(base_seed: int, model: str, replicate: int = 0) -> int:
     """The seed of one model's training, from the root seed and the model's name (adding
-    a model to the list changes no other model's seed)."""
-    ss = np.random.SeedSequence([base_seed, zlib.crc32(model.encode())])
+    a model to the list changes no other model's seed); ``replicate`` (``train.seed``)
+    k > 0 gives the k-th other seed, 0 the seed of the versions before it existed."""
+    ss = np.random.SeedSequence([base_seed, zlib.crc32(model.encode())]
+                                + ([int(replicate)] if replicate else []))
     return int(ss.generate_state(1)[0])
 
 

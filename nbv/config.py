@@ -121,6 +121,17 @@ class Train:
     partition: Literal["triangles", "halves"]
     """The four direction masks of the CNN4D/CNN5D (and MLP4D/MLP5D) utility channels and
     of BaseGain: the triangles cut by the diagonals (the paper's) or overlapping halves."""
+    seed: int
+    """Training replicate: 0 = each model's seed from ``base.seed`` and its name; k > 0 =
+    another seed for weights, dropout, subsets and shuffles (the data is unchanged)."""
+    lr_schedule: Literal["constant", "cosine"]
+    """``constant`` (the paper) or ``cosine``: lr * (1 + cos(pi t / T)) / 2 at SGD step t
+    of T = epochs x batches an epoch."""
+    patience: int | None
+    """Stop when the validation loss has not improved for this many epochs (null = run
+    every epoch)."""
+    select: Literal["val_acc", "val_loss"]
+    """The epoch kept: the best validation accuracy (the paper) or the lowest loss."""
 
     def validate(self, key: str) -> None:
         if not self.models:
@@ -151,6 +162,10 @@ class Train:
                 raise ConfigError(f"{key}.{name}: must be null or >= 2, got {v}")
         if not self.soft_temperature > 0:
             raise ConfigError(f"{key}.soft_temperature: must be > 0, got {self.soft_temperature}")
+        if self.seed < 0:
+            raise ConfigError(f"{key}.seed: must be >= 0, got {self.seed}")
+        if self.patience is not None and self.patience < 1:
+            raise ConfigError(f"{key}.patience: must be null or >= 1, got {self.patience}")
         if self.mlp_input_size < 32:
             raise ConfigError(f"{key}.mlp_input_size: must be >= 32 (ResNet-101 downsamples "
                               f"32 times), got {self.mlp_input_size}")

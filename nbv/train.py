@@ -40,6 +40,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
+import math
 import time
 from pathlib import Path
 
@@ -63,6 +64,9 @@ TIMING_KEYS = ("seconds", "train_samples_per_s")  # returned by train_model, nev
 
 
 SOFT_KEYS = ("target", "soft_temperature")  # recorded in a checkpoint only for soft targets
+RECIPE_DEFAULTS = {"seed": 0, "lr_schedule": "constant", "patience": None, "select": "val_acc"}
+"""The recipe keys a checkpoint records only where they differ from these (the versions
+before they existed trained this way, and their checkpoints stay byte for byte)."""
 
 
 # --------------------------------------------------------------------------- #
@@ -116,7 +120,25 @@ def train_record(cfg: TrainConfig) -> dict:
     if cfg.target == "hard":
         for k in SOFT_KEYS:
             record.pop(k)
+    for k, default in RECIPE_DEFAULTS.items():
+        if record.get(k, default) == default:
+            record.pop(k, None)
     return record
+
+
+def cosine_lr(lr: float, step: int, total: int) -> float:
+    """Learning rate at SGD step ``step`` (0-based) of ``total`` under the cosine
+    schedule: lr at the first step, decaying to 0 after the last."""
+    return lr * 0.5 * (1.0 + math.cos(math.pi * step / max(total, 1)))
+
+
+def is_better(row: dict, best: dict | None, select: str) -> bool:
+    """Whether epoch ``row`` beats ``best`` by ``train.select`` (ties keep the earlier)."""
+    if best is None:
+        return True
+    if select == "val_loss":
+        return row["val_loss"] < best["val_loss"]
+    return row["val_acc"] > best["val_acc"]
 
 
 # --------------------------------------------------------------------------- #
@@ -125,10 +147,11 @@ def train_record(cfg: TrainConfig) -> dict:
 def run_epoch(net: nn.Module, data: Data, order: np.ndarray, batch_size: int,
               device: torch.device, optimizer: torch.optim.Optimizer | None = None,
               progress: bool = False, desc: str = "",
-              targets: np.ndarray | None = None) -> tuple[float, float]:
+              targets: np.ndarray | None = None, lr_at=None) -> tuple[float, float]:
     """One pass over ``data[order]`` in batches: training when ``optimizer`` is given
     (a trailing batch of one sample is dropped: batch norm needs two), else evaluation.
     ``targets`` (len(data), 4): soft targets, indexed like ``data`` (None: the labels).
+    ``lr_at(b)``: the learning rate of this epoch's batch b (None: the optimizer's).
     Returns (mean cross-entropy loss, accuracy against the labels)."""
     train = optimizer is not None
     net.train(train)
@@ -142,6 +165,9 @@ def run_epoch(net: nn.Module, data: Data, order: np.ndarray, batch_size: int,
                 targets[order[b * batch_size:(b + 1) * batch_size]]).to(device)
             loss = target_loss(logits, y, soft)
             if train:
+                if lr_at is not None:
+                    for group in optimizer.param_groups:
+                        group["lr"] = lr_at(b)
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 optimizer.step()
@@ -231,12 +257,18 @@ def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainCon
         history: list[dict] = []
         best: dict | None = None
         t_train = 0.0
+        per_epoch = -(-len(train_idx) // batch_size)  # batches an epoch (the cosine's T)
+        since_best_loss, best_loss = 0, math.inf
         for epoch in range(1, cfg.epochs + 1):
             t0 = time.perf_counter()
             tag = f"{model_name} {epoch}/{cfg.epochs}"
+            lr_at = None
+            if cfg.lr_schedule == "cosine":
+                lr_at = (lambda b, e=epoch: cosine_lr(cfg.lr, (e - 1) * per_epoch + b,
+                                                      cfg.epochs * per_epoch))
             tr_loss, tr_acc = run_epoch(net, train_data, shuffle.permutation(train_idx),
                                         batch_size, device, optimizer, progress, f"{tag} train",
-                                        train_soft)
+                                        train_soft, lr_at)
             t_train += time.perf_counter() - t0
             va_loss, va_acc = run_epoch(net, val_data, val_idx, batch_size, device, None,
                                         progress, f"{tag} val", val_soft)
@@ -244,7 +276,7 @@ def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainCon
                    "val_loss": va_loss, "val_acc": va_acc}
             history.append(row)
             write_history(out_dir / HISTORY_FILE, history)
-            improved = best is None or va_acc > best["val_acc"]
+            improved = is_better(row, best, cfg.select)
             if improved:
                 best = row
                 save_checkpoint(out_dir / CHECKPOINT_FILE, model_name, model, net,
@@ -253,6 +285,15 @@ def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainCon
             if progress:
                 print(f"{tag}: train loss {tr_loss:.4f} acc {tr_acc:.3f} | val loss "
                       f"{va_loss:.4f} acc {va_acc:.3f}{'  (best)' if improved else ''}", flush=True)
+            if va_loss < best_loss:
+                best_loss, since_best_loss = va_loss, 0
+            else:
+                since_best_loss += 1
+            if cfg.patience is not None and since_best_loss >= cfg.patience:
+                if progress:
+                    print(f"{model_name}: validation loss {cfg.patience} epochs without "
+                          f"improving: stopped after epoch {epoch}", flush=True)
+                break
     assert best is not None
     metrics = {
         "model": model_name, "best_epoch": best["epoch"], "val_acc": best["val_acc"],
@@ -262,6 +303,10 @@ def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainCon
     }
     if cfg.target != "hard":
         metrics.update(target=cfg.target, soft_temperature=cfg.soft_temperature)
+    metrics.update({("train_seed" if k == "seed" else k): getattr(cfg, k)  # "seed": the model's
+                    for k, d in RECIPE_DEFAULTS.items() if getattr(cfg, k) != d})
+    if cfg.patience is not None:
+        metrics["epochs_run"] = len(history)
     write_json(out_dir / METRICS_FILE, metrics)
     return {**metrics, "seconds": time.perf_counter() - t_start,
             "train_samples_per_s": len(train_idx) * cfg.epochs / max(t_train, 1e-9)}

@@ -48,7 +48,7 @@ def main(argv=None) -> None:
         train, val = (open_split(args.dataset, split, args.model, params.base.depth_max_m,
                                  settings, cfg.partition) for split in ("train", "val"))
         with atomic_dir(args.out) as tmp:
-            seed = model_seed(params.base.seed, args.model)
+            seed = model_seed(params.base.seed, args.model, cfg.seed)
             m = train_model(args.model, train, val, cfg, tmp, seed, data_settings=settings)
     print(f"{args.model}: best epoch {m['best_epoch']}/{m['epochs']}, val acc {m['val_acc']:.3f} "
           f"({m['n_train']} train / {m['n_val']} val samples, {m['device']}, "

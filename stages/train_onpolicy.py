@@ -34,8 +34,8 @@ def main(argv=None) -> None:
         train, val = (open_split(args.dataset, split, model, params.base.depth_max_m,
                                  settings, cfg.partition) for split in ("train", "val"))
         with atomic_dir(args.out) as tmp:
-            m = train_model(model, train, val, cfg, tmp / model, model_seed(params.base.seed, model),
-                            data_settings=settings)
+            seed = model_seed(params.base.seed, model, cfg.seed)
+            m = train_model(model, train, val, cfg, tmp / model, seed, data_settings=settings)
     print(f"{model} ({args.round}): best epoch {m['best_epoch']}/{m['epochs']}, val acc "
           f"{m['val_acc']:.3f} ({m['n_train']} train / {m['n_val']} val samples, "
           f"{m['train_samples_per_s']:.0f} samples/s, {m['seconds']:.0f} s) -> {args.out}")

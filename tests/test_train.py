@@ -33,7 +33,8 @@ torch.set_num_threads(1)
 TRAIN = dict(models=["CNNDepth", "CNN2D", "MLP2D"], epochs=3, batch_size=16,
              batch_size_per_model={}, lr=1e-3, momentum=0.9, device="cpu", num_threads=1,
              max_train_samples=None, max_val_samples=None, mlp_weights_path=None,
-             mlp_input_size=64, partition="triangles", target="hard", soft_temperature=0.25)
+             mlp_input_size=64, partition="triangles", target="hard", soft_temperature=0.25,
+             seed=0, lr_schedule="constant", patience=None, select="val_acc")
 
 
 def config(**changes) -> TrainConfig:
@@ -93,9 +94,10 @@ def test_best_epoch_is_kept_not_the_last(tmp_path, monkeypatch):
     scripted = iter([0.3, 0.6, 0.5])
 
     def fake(net, data, order, batch_size, device, optimizer=None, progress=False, desc="",
-             targets=None):
+             targets=None, lr_at=None):
         if optimizer is not None:
-            return real(net, data, order, batch_size, device, optimizer, progress, desc, targets)
+            return real(net, data, order, batch_size, device, optimizer, progress, desc, targets,
+                        lr_at)
         return 1.0, next(scripted)
 
     monkeypatch.setattr(train_mod, "run_epoch", fake)
@@ -103,6 +105,72 @@ def test_best_epoch_is_kept_not_the_last(tmp_path, monkeypatch):
     m = train_model("CNNDepth", data, data, config(), tmp_path, seed=1, progress=False)
     assert m["best_epoch"] == 2 and m["val_acc"] == 0.6
     assert load_checkpoint(tmp_path / "model.pt").epoch == 2
+
+
+def _scripted_validation(monkeypatch, val_rows):
+    """run_epoch with real training and scripted (loss, accuracy) validation results;
+    returns the list of each training epoch's learning rates, batch by batch."""
+    real, scripted, lrs = train_mod.run_epoch, iter(val_rows), []
+
+    def fake(net, data, order, batch_size, device, optimizer=None, progress=False, desc="",
+             targets=None, lr_at=None):
+        if optimizer is None:
+            return next(scripted)
+        out = real(net, data, order, batch_size, device, optimizer, progress, desc, targets,
+                   lr_at)
+        n = -(-len(order) // batch_size)
+        lrs.append([optimizer.param_groups[0]["lr"] if lr_at is None else lr_at(b)
+                    for b in range(n)])
+        return out
+
+    monkeypatch.setattr(train_mod, "run_epoch", fake)
+    return lrs
+
+
+def test_select_by_validation_loss_and_early_stopping(tmp_path, monkeypatch):
+    """Validation (loss, acc): (1.0, .3) (0.8, .6) (0.7, .5) (0.9, .7) (0.75, .8) ...:
+    by accuracy the kept epoch is 5 of 5; by loss it is 3; with patience 2 the run stops
+    after epoch 5 (epochs 4 and 5 do not beat 0.7)."""
+    rows = [(1.0, .3), (0.8, .6), (0.7, .5), (0.9, .7), (0.75, .8), (0.6, .9)]
+    data = quadrant_data(32, 1, 2)
+    _scripted_validation(monkeypatch, rows)
+    m = train_model("CNNDepth", data, data, config(epochs=5), tmp_path / "acc", seed=1,
+                    progress=False)
+    assert m["best_epoch"] == 5 and "select" not in m and "epochs_run" not in m
+    _scripted_validation(monkeypatch, rows)
+    m = train_model("CNNDepth", data, data, config(epochs=5, select="val_loss"),
+                    tmp_path / "loss", seed=1, progress=False)
+    assert m["best_epoch"] == 3 and m["val_loss"] == 0.7 and m["select"] == "val_loss"
+    assert load_checkpoint(tmp_path / "loss" / "model.pt").train_config["select"] == "val_loss"
+    _scripted_validation(monkeypatch, rows)
+    m = train_model("CNNDepth", data, data, config(epochs=6, patience=2, select="val_loss"),
+                    tmp_path / "stop", seed=1, progress=False)
+    assert m["epochs_run"] == 5 and m["best_epoch"] == 3 and m["patience"] == 2
+    assert len(list(csv.DictReader((tmp_path / "stop" / "history.csv").open()))) == 5
+
+
+def test_cosine_schedule_decays_to_zero(tmp_path, monkeypatch):
+    """32 samples at batch 16 x 3 epochs = 6 steps: lr * (1 + cos(pi t / 6)) / 2."""
+    data = quadrant_data(32, 1, 2)
+    lrs = _scripted_validation(monkeypatch, [(1.0, 0.5)] * 3)
+    train_model("CNNDepth", data, data, config(lr_schedule="cosine"), tmp_path, seed=1,
+                progress=False)
+    flat = [lr for epoch in lrs for lr in epoch]
+    expected = [1e-3 * (1 + math.cos(math.pi * t / 6)) / 2 for t in range(6)]
+    assert flat == pytest.approx(expected) and flat[0] == 1e-3
+    lrs = _scripted_validation(monkeypatch, [(1.0, 0.5)] * 3)
+    train_model("CNNDepth", data, data, config(), tmp_path / "c", seed=1, progress=False)
+    assert {lr for epoch in lrs for lr in epoch} == {1e-3}
+
+
+def test_default_recipe_keys_leave_the_checkpoint_as_before(learned):
+    """At their defaults train.seed, lr_schedule, patience and select are not recorded:
+    checkpoints and metrics.json are the files of the versions before they existed."""
+    ckpt = load_checkpoint(learned[0] / "model.pt")
+    keys = {"seed", "lr_schedule", "patience", "select"}
+    assert not keys & set(ckpt.train_config)
+    metrics = json.loads((learned[0] / "metrics.json").read_text())
+    assert not {"train_seed", "lr_schedule", "patience", "select", "epochs_run"} & set(metrics)
 
 
 def _state(out):
@@ -133,6 +201,10 @@ def test_model_seed_is_per_model_and_stable():
     assert model_seed(2020, "CNN2D") == model_seed(2020, "CNN2D")
     assert len({model_seed(2020, m) for m in ("CNN2D", "CNN5D", "CNNDepth")}) == 3
     assert model_seed(2020, "CNN2D") != model_seed(2021, "CNN2D")
+    # train.seed: replicate 0 is the seed of the versions before it existed
+    assert model_seed(2020, "CNN2D", 0) == model_seed(2020, "CNN2D") == 1019190435
+    replicates = {model_seed(2020, "CNN2D", k) for k in range(4)}
+    assert len(replicates) == 4
 
 
 def test_mlp_trains_head_on_frozen_features(tmp_path):
@@ -277,6 +349,10 @@ def test_unknown_model_and_bad_labels(tmp_path):
     ({"mlp_input_size": 16}, "train.mlp_input_size"),
     ({"target": "fuzzy"}, "train.target: expected one of"),
     ({"soft_temperature": 0.0}, "train.soft_temperature: must be > 0"),
+    ({"seed": -1}, "train.seed: must be >= 0"),
+    ({"patience": 0}, "train.patience: must be null or >= 1"),
+    ({"lr_schedule": "step"}, "train.lr_schedule: expected one of"),
+    ({"select": "f1"}, "train.select: expected one of"),
     ({"colour": "red"}, "train.colour: unknown key"),
 ])
 def test_bad_train_config_names_the_key(changes, key):
@@ -333,6 +409,11 @@ def test_train_stage(tmp_path, monkeypatch, capsys):
     stage.main(["--model", "CNNDepth", "--dataset", "unused", "--out", str(tmp_path / "CNNDepth")])
     assert {p.name for p in (tmp_path / "CNNDepth").iterdir()} == {
         "model.pt", "history.csv", "metrics.json"}
+    assert load_checkpoint(tmp_path / "CNNDepth" / "model.pt").seed == model_seed(2020, "CNNDepth")
+    patch_stage(monkeypatch, stage, fake_params(epochs=1, seed=2))  # a training replicate
+    stage.main(["--model", "CNNDepth", "--dataset", "unused", "--out", str(tmp_path / "r2")])
+    assert load_checkpoint(tmp_path / "r2" / "model.pt").seed == model_seed(2020, "CNNDepth", 2)
+    patch_stage(monkeypatch, stage, fake_params(epochs=1))
     stage.main(["--model", "MLP2D", "--dataset", "unused", "--out", str(tmp_path / "MLP2D")])
     assert "MLP2D: skipped" in capsys.readouterr().out
     skipped = json.loads((tmp_path / "MLP2D" / "skipped.json").read_text())
@@ -357,3 +438,19 @@ def test_the_same_checkpoint_is_the_same_bytes_in_another_folder(tmp_path):
     for p in paths:
         save_checkpoint(p, "CNNDepth", net, net, config(), 0, 1, {"val_acc": 0.5}, 10, 5)
     assert paths[0].read_bytes() == paths[1].read_bytes()
+
+
+def test_train_seed_gives_another_replicate(tmp_path):
+    """train.seed k > 0: another model seed (other weights), recorded in the checkpoint's
+    train section and as metrics.json's train_seed."""
+    data, val = quadrant_data(48, 2, 3), quadrant_data(16, 2, 4)
+    outs = {}
+    for k in (0, 1):
+        cfg = config(epochs=1, max_train_samples=40, seed=k)
+        outs[k] = tmp_path / str(k)
+        m = train_model("CNN2D", data, val, cfg, outs[k], seed=model_seed(2020, "CNN2D", k),
+                        progress=False)
+        assert m.get("train_seed") == (k or None)
+    a, b = _state(outs[0]), _state(outs[1])
+    assert not all(torch.equal(a[key], b[key]) for key in a)
+    assert load_checkpoint(outs[1] / "model.pt").train_config["seed"] == 1
