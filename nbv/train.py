@@ -264,8 +264,8 @@ def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainCon
             tag = f"{model_name} {epoch}/{cfg.epochs}"
             lr_at = None
             if cfg.lr_schedule == "cosine":
-                lr_at = (lambda b, e=epoch: cosine_lr(cfg.lr, (e - 1) * per_epoch + b,
-                                                      cfg.epochs * per_epoch))
+                def lr_at(b: int, e: int = epoch) -> float:
+                    return cosine_lr(cfg.lr, (e - 1) * per_epoch + b, cfg.epochs * per_epoch)
             tr_loss, tr_acc = run_epoch(net, train_data, shuffle.permutation(train_idx),
                                         batch_size, device, optimizer, progress, f"{tag} train",
                                         train_soft, lr_at)
