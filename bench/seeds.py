@@ -124,7 +124,7 @@ def main() -> None:
                                   train__models=list(args.models),
                                   onpolicy__first_policies=["OracleDepth2"],
                                   explore__strategies=strategies, explore__revisits=rule,
-                                  explore__jobs=args.jobs, explore__ours=args.models[-1])
+                                  explore__jobs=args.jobs, explore__ours=None)
                 out = tmp / f"explore_{k}_{rule}"
                 seconds["explore"] += stage(
                     "explore", "--params", str(pe), "--scenes", data["scenes"], "--renders",
