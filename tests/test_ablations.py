@@ -43,10 +43,12 @@ CHANGES = {
 # inputs, same bytes": byte identity holds on one machine kind, renders differ between
 # CPUs). At deecb1b (before the design settings were parameters) the defaults gave the
 # hashes of the version before; the rule for surfaces on voxel faces (issue 11) changed
-# the samples on purpose, and these are the hashes of that version (main at 961dbfe).
+# the samples on purpose (main at 961dbfe). The stored form of nbv-samples/2 (packed
+# maps, the 64 x 64 input derived on reading) changed the samples files' bytes again, not
+# their arrays: the dataset's hashes below stayed those of 961dbfe, shard for shard.
 # A later change of the samples' bytes must update them, and say so.
-MAIN_HASHES = {("samples@room_000", "data/samples/room_000"): "46de860d60623c9a645d38871307cb7b.dir",
-               ("samples@morse", "data/samples/morse"): "a9b350b039b3715bc4b09bb3374c1c58.dir",
+MAIN_HASHES = {("samples@room_000", "data/samples/room_000"): "5551a5255cd223dd53221abb149ac9f4.dir",
+               ("samples@morse", "data/samples/morse"): "d6ead9c68e6114664eec6242edb3b19b.dir",
                ("dataset", "data/dataset"): "1969390cebe9adf17d4af81deb60a9d8.dir",
                ("dataset", "metrics/dataset.json"): "8a0432d429db400cadd56c1f95dd9b84"}
 RAN = re.compile(r"^Running stage '([^']+)'", re.M)
