@@ -73,8 +73,8 @@ def files(tmp_path_factory, small_camera):
     train_model("CNNDepth", quadrant_data(32, 1, 0), quadrant_data(16, 1, 1), config(epochs=1),
                 root / "model", seed=7, progress=False)
     return {
-        "render": (render, read_frames, FramesError, _frames_content, "depth_m"),
-        "samples": (samples, read_samples, SamplesError, _arrays_content, "utility_map"),
+        "render": (render, read_frames, FramesError, _frames_content, "depth_steps"),
+        "samples": (samples, read_samples, SamplesError, _arrays_content, "utility_bits"),
         "shard": (shard, read_shard, ShardError, _arrays_content, "utility_map"),
         "checkpoint": (root / "model" / "model.pt", load_checkpoint, CheckpointError,
                        _checkpoint_content, None),
