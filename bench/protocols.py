@@ -25,30 +25,17 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import yaml
+from _stage import ROOT, stage  # bench/, the script's folder
 
-ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-ENV = {**os.environ, "NUMBA_THREADING_LAYER": "omp", "PYTHONPATH": str(ROOT)}
 
 from nbv.evaluate import PAPER_TABLE1  # noqa: E402
 from nbv.names import CNN_MODELS  # noqa: E402
-
-
-def stage(name: str, *args: str) -> float:
-    t0 = time.perf_counter()
-    out = subprocess.run([sys.executable, "-m", f"stages.{name}", *args], cwd=ROOT, env=ENV,
-                         capture_output=True, text=True)
-    if out.returncode:
-        raise SystemExit(f"stages.{name} {' '.join(args)} failed:\n{out.stdout[-3000:]}\n"
-                         f"{out.stderr[-3000:]}")
-    return time.perf_counter() - t0
 
 
 def figures(metrics: dict, models) -> dict:

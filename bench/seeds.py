@@ -32,27 +32,13 @@ import argparse
 import csv
 import json
 import os
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 import yaml
-
-ROOT = Path(__file__).resolve().parents[1]
-ENV = {**os.environ, "NUMBA_THREADING_LAYER": "omp", "PYTHONPATH": str(ROOT)}
-
-
-def stage(name: str, *args: str) -> float:
-    t0 = time.perf_counter()
-    out = subprocess.run([sys.executable, "-m", f"stages.{name}", *args], cwd=ROOT, env=ENV,
-                         capture_output=True, text=True)
-    if out.returncode:
-        raise SystemExit(f"stages.{name} {' '.join(args)} failed:\n{out.stdout[-3000:]}\n"
-                         f"{out.stderr[-3000:]}")
-    return time.perf_counter() - t0
+from _stage import ROOT, stage  # bench/, the script's folder
 
 
 def write_params(path: Path, **sections) -> Path:
