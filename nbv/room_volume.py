@@ -28,6 +28,7 @@ from .volume import (
 )
 
 DOME_FILE = "dome.npz"
+START_METHOD = "thread"  # the observation kernel releases the GIL: threads share the depth, no pickling
 
 
 def _observe_chunk(shared: dict | None, task: dict) -> tuple[list, list]:
@@ -58,7 +59,8 @@ def observe_room(grid: Grid, depth_m: np.ndarray, T_world_cam: np.ndarray, camer
     with tqdm(total=n, desc="observe frames", unit="frame", disable=not progress,
               mininterval=1.0) as bar:
         parts = map_chunks(_observe_chunk, shared, tasks, jobs, scheduler,
-                           progress=lambda i: bar.update(len(groups[i])))
+                           progress=lambda i: bar.update(len(groups[i])),
+                           start_method=START_METHOD)
     free = [x for p in parts for x in p[0]]
     occ = [x for p in parts for x in p[1]]
     return pack_observations(grid, free, occ, sphere_free)

@@ -55,12 +55,14 @@ def _call_shared(args):
 def map_chunks(fn: Callable, shared, chunks: list, jobs: int = 1,
                scheduler: str | DaskScheduler | None = None,
                progress: Callable[[int], None] | None = None,
-               start_method: Literal["fork", "spawn"] = "fork") -> list:
+               start_method: Literal["fork", "spawn", "thread"] = "fork") -> list:
     """``[fn(shared, chunk) for chunk in chunks]``, in order.
 
     In this process when ``jobs`` <= 1; over ``jobs`` worker processes otherwise
     (``fork``: ``shared`` is inherited, not pickled; ``spawn``, for libraries that do
-    not survive a fork: ``shared`` is pickled once per worker); or, whatever ``jobs``,
+    not survive a fork: ``shared`` is pickled once per worker), or over ``jobs``
+    threads of this process (``thread``: for ``fn`` whose work runs in numba kernels
+    that release the GIL, with nothing to pickle either way); or, whatever ``jobs``,
     on the Dask scheduler ``scheduler`` (an address or a ``DaskScheduler``): ``shared``
     is scattered to every worker once and each chunk is one task. A task whose worker
     dies is run again on another (Dask's ``distributed.scheduler.allowed-failures``,
@@ -101,6 +103,15 @@ def map_chunks(fn: Callable, shared, chunks: list, jobs: int = 1,
             out.append(fn(shared, chunk))
             tick(i)
         return out
+    if start_method == "thread":
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(jobs) as pool:
+            out = []
+            for i, res in enumerate(pool.map(lambda c: fn(shared, c), chunks)):
+                out.append(res)
+                tick(i)
+            return out
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 

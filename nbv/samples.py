@@ -35,6 +35,7 @@ import threading
 import zlib
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from .camera import Camera
@@ -47,7 +48,6 @@ from .utility import (
     ViewRays,
     resize_input,
     scaled_depth_input,
-    utility_input,
     utility_map_reference,
 )
 from .volume import OCCUPIED, FrameObservations, Grid, empty_state, integrate
@@ -120,22 +120,35 @@ def _bit_grids(n_voxels: int) -> tuple[np.ndarray, np.ndarray]:
     return bits
 
 
+@numba.njit(cache=True, nogil=True)
+def _mark_frames(bits, data, ptr, frames, on):
+    """Set bit i of ``bits`` at the voxels ``data[ptr[f]:ptr[f + 1]]`` of frame
+    f = ``frames[i]`` (a CSR list of ``FrameObservations``); with ``on`` False, clear
+    those voxels instead."""
+    for i in range(len(frames)):
+        b = np.uint16(1 << i)
+        for q in range(ptr[frames[i]], ptr[frames[i] + 1]):
+            x = data[q]
+            bits[x] = (bits[x] | b) if on else np.uint16(0)
+
+
 def process_views(ctx: RoomContext, views) -> dict[str, np.ndarray]:
     """Samples of ``views`` (per-sample arrays of ``nbv.samplefile``, minus the
-    per-view depth inputs), in view, level, combination order."""
+    per-view depth inputs and the derived ``utility`` input: ``nbv.utility.utility_inputs``
+    of the maps, which the samples file derives on reading), in view, level,
+    combination order."""
     obs, grid = ctx.obs, ctx.obs.grid
     freebits, occbits = _bit_grids(grid.n_voxels)
     rows: dict[str, list] = {k: [] for k in ("view", "level", "level_index", "combination",
                                              "history", "gains", "label", "n_tied",
-                                             "all_zero", "utility_map", "utility")}
+                                             "all_zero", "utility_map")}
     for v in views:
         nb = ctx.neighbours[v][ctx.neighbours[v] >= 0]
-        local = [int(v)] + [int(x) for x in nb]
+        local = np.array([int(v)] + [int(x) for x in nb], dtype=np.int64)
         if len(local) > 16:
             raise ValueError(f"view {v} has {len(nb)} neighbours; at most 15 are supported")
-        for i, f in enumerate(local):
-            freebits[obs.free_of(f)] |= np.uint16(1 << i)
-            occbits[obs.occ_of(f)] |= np.uint16(1 << i)
+        _mark_frames(freebits, obs.free, obs.free_ptr, local, True)
+        _mark_frames(occbits, obs.occ, obs.occ_ptr, local, True)
         freebits[obs.sphere_free] = np.uint16(0xFFFF)
         rays = ViewRays(freebits, occbits, grid, ctx.T_world_cam[v], ctx.depth_max_m,
                         ctx.geometry)
@@ -147,9 +160,8 @@ def process_views(ctx: RoomContext, views) -> dict[str, np.ndarray]:
                 continue
             vox = np.unique(np.concatenate([obs.occ_of(f) for f in ahead]))
             candidates.append(occbits[vox])
-        for f in local:
-            freebits[obs.free_of(f)] = 0
-            occbits[obs.occ_of(f)] = 0
+        _mark_frames(freebits, obs.free, obs.free_ptr, local, False)
+        _mark_frames(occbits, obs.occ, obs.occ_ptr, local, False)
         freebits[obs.sphere_free] = 0
 
         plan = view_combinations(len(nb), ctx.levels, ctx.max_combinations, ctx.seed, ctx.room, v)
@@ -157,7 +169,8 @@ def process_views(ctx: RoomContext, views) -> dict[str, np.ndarray]:
         maps = rays.maps(masks)
         gains = gains_from_bits(candidates, masks)
         for (li, ci, c), umap, g in zip(plan, maps, gains):
-            rng = np.random.default_rng(room_seed(ctx.seed, ctx.room) + [v, li, ci, 1])
+            rng = (np.random.default_rng(room_seed(ctx.seed, ctx.room) + [v, li, ci, 1])
+                   if ctx.tie_break == "random" else None)  # "first" draws nothing
             label, n_tied, all_zero = label_from_gains(g, ctx.tie_break, rng)
             hist = np.full(MAX_HISTORY, -1, dtype=np.int16)
             hist[: len(c)] = nb[list(c)]
@@ -171,7 +184,6 @@ def process_views(ctx: RoomContext, views) -> dict[str, np.ndarray]:
             rows["n_tied"].append(n_tied)
             rows["all_zero"].append(all_zero)
             rows["utility_map"].append(umap)
-            rows["utility"].append(utility_input(umap, ctx.input_size))
     keys = schema({"map_fov_deg": (ctx.geometry.fov_h_deg, ctx.geometry.fov_v_deg),
                    "map_step_deg": ctx.geometry.step_deg, "input_size": ctx.input_size})
     return {k: np.asarray(rows[k], dtype=keys[k][0]).reshape((-1,) + keys[k][1]) for k in rows}

@@ -26,7 +26,7 @@ import numpy as np
 
 from . import design
 from .camera import Camera
-from .volume import max_steps, traverse
+from .volume import max_steps, traverse, walk_start, walk_step
 
 
 @dataclass(frozen=True)
@@ -204,7 +204,7 @@ def scaled_depth_input(depth_m: np.ndarray, camera: Camera, size: int = INPUT_SI
 # --------------------------------------------------------------------------- #
 def map_rays_world(T_world_cam: np.ndarray, geometry: MapGeometry = DEFAULT_MAP) -> np.ndarray:
     """(H * W, 3) float64 unit map rays of a camera in world coordinates."""
-    return map_rays_cam(geometry).reshape(-1, 3) @ np.asarray(T_world_cam)[:3, :3].T
+    return _map_rays_cam_flat(geometry) @ np.asarray(T_world_cam)[:3, :3].T
 
 
 def utility_map_reference(state: np.ndarray, grid, T_world_cam: np.ndarray,
@@ -242,32 +242,38 @@ def _utility_kernel(state, o, dirs, t_end, origin, shape, inv_v, buf, out):
 
 
 @numba.njit(cache=True, nogil=True)
-def _gather_kernel(freebits, occbits, o, dirs, t_end, origin, shape, inv_v, buf,
-                  F, O, L):
-    # Per map ray, the free and occupied frame bits of the voxels it walks,
-    # cut where every history stops: at the view's own surface (bit 0
-    # occupied) or at a voxel no local frame saw (unknown for all).
+def _gather_kernel(freebits, occbits, o, dirs, t_end, origin, shape, inv_v, max_n, F, O, L):
+    # Per map ray, the free and occupied frame bits of the voxels along it that can
+    # decide a history's pixel, walked as ``traverse`` walks (same voxels, same order,
+    # same t_end and max_n bounds) and cut where every history stops: at the view's own
+    # surface (bit 0 occupied) or at a voxel no local frame saw (unknown for all).
+    # Every history holds the view (bit 0), so a voxel the view saw free and no local
+    # frame saw occupied (fb & 1, ob == 0) lets every history through: it is skipped.
     for r in range(dirs.shape[0]):
-        n = traverse(o, dirs[r], t_end, origin, shape, inv_v, buf)
+        inside, x, c, st = walk_start(o, dirs[r], origin, shape, inv_v)
         m = 0
-        for q in range(n):
-            x = buf[q]
+        n = 0
+        ok = inside
+        while ok and st[0] < t_end and n < max_n:
+            n += 1
             fb = freebits[x]
             ob = occbits[x]
-            F[r, m] = fb
-            O[r, m] = ob
-            m += 1
-            if (ob & 1) or (fb == 0 and ob == 0):
-                break
+            if ob != 0 or not (fb & 1):
+                F[r, m] = fb
+                O[r, m] = ob
+                m += 1
+                if (ob & 1) or (fb == 0 and ob == 0):
+                    break
+            ok, x, st = walk_step(x, c, st)
         L[r] = m
 
 
 @numba.njit(cache=True, nogil=True)
 def _eval_kernel(F, O, L, masks, out):
-    # out[s, r] = utility of ray r for the history whose frame bits are masks[s]
-    for s in range(masks.shape[0]):
-        h = masks[s]
-        for r in range(F.shape[0]):
+    # out[r, s] = utility of ray r for the history whose frame bits are masks[s]
+    for r in range(F.shape[0]):
+        for s in range(masks.shape[0]):
+            h = masks[s]
             val = 0
             for k in range(L[r]):
                 if O[r, k] & h:
@@ -275,9 +281,7 @@ def _eval_kernel(F, O, L, masks, out):
                 if not (F[r, k] & h):
                     val = 1
                     break
-            out[s, r] = val
-
-
+            out[r, s] = val
 
 
 class ViewRays:
@@ -294,21 +298,20 @@ class ViewRays:
         steps = max_steps(grid, max_range_m, 1.0)
         self.shape = geometry.shape
         n = geometry.n_rays
-        self.F = np.zeros((n, steps), dtype=np.uint16)
-        self.O = np.zeros((n, steps), dtype=np.uint16)
+        self.F = np.empty((n, steps), dtype=np.uint16)  # row r is read up to L[r] only
+        self.O = np.empty((n, steps), dtype=np.uint16)
         self.L = np.zeros(n, dtype=np.int64)
-        buf = np.empty(steps, dtype=np.int64)
         _gather_kernel(freebits, occbits, np.asarray(T_world_cam, dtype=np.float64)[:3, 3],
                        map_rays_world(T_world_cam, geometry), float(max_range_m),
                        grid.origin_index, np.array(grid.shape, dtype=np.int64),
-                       1.0 / grid.voxel_size_m, buf, self.F, self.O, self.L)
+                       1.0 / grid.voxel_size_m, steps, self.F, self.O, self.L)
 
     def maps(self, masks: np.ndarray) -> np.ndarray:
         """(S, H, W) uint8 utility maps of the histories ``masks`` (S,) uint16."""
         masks = np.asarray(masks, dtype=np.uint16)
-        out = np.zeros((len(masks), self.F.shape[0]), dtype=np.uint8)
-        _eval_kernel(self.F, self.O, self.L, masks, out)
-        return out.reshape(len(masks), *self.shape)
+        out = np.empty((self.F.shape[0], len(masks)), dtype=np.uint8)  # ray-major: each
+        _eval_kernel(self.F, self.O, self.L, masks, out)  # ray's bits are read once
+        return np.ascontiguousarray(out.T).reshape(len(masks), *self.shape)
 
 
 # --------------------------------------------------------------------------- #
@@ -316,52 +319,17 @@ class ViewRays:
 # --------------------------------------------------------------------------- #
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _utility_early_kernel(state, o, dirs, t_end, origin, shape, inv_v, max_n, out):
-    """The reference utility kernel with the traversal of ``nbv.volume.traverse``
-    inlined: the same arithmetic, so the same voxel sequence, with the same ``t_end`` and
-    ``max_n`` bounds, but each ray stops at the voxel that decides it (unknown: 1,
-    occupied: 0). Two more savings: the flat index is stepped incrementally, and since
-    one step changes one axis, only that axis's bound is checked (a counter of the
-    cells left that way); leaving the grid ends the ray as in ``traverse``."""
-    nx, ny, nz = shape[0], shape[1], shape[2]
-    inf = np.inf
-    far = 1 << 62
-    p0 = o[0] * inv_v - origin[0]
-    p1 = o[1] * inv_v - origin[1]
-    p2 = o[2] * inv_v - origin[2]
-    i = int(np.floor(p0))
-    j = int(np.floor(p1))
-    k = int(np.floor(p2))
-    if i < 0 or j < 0 or k < 0 or i >= nx or j >= ny or k >= nz:
-        out[:] = 0  # the camera is outside the grid: every ray leaves it at once
-        return
-    x0 = (i * ny + j) * nz + k
+    """The reference utility kernel without the voxel buffer: each ray is walked as
+    ``traverse`` walks it (``nbv.volume.walk_start``, ``walk_step``: the same voxels in
+    the same order, with the same ``t_end`` and ``max_n`` bounds) and stops at the voxel
+    that decides it (unknown: 1, occupied: 0); leaving the grid ends the ray as in
+    ``traverse``."""
     for r in range(dirs.shape[0]):
-        d0 = dirs[r, 0] * inv_v
-        d1 = dirs[r, 1] * inv_v
-        d2 = dirs[r, 2] * inv_v
-        if d0 > 0:
-            s0, tm0, td0, left0 = ny * nz, (i + 1 - p0) / d0, 1.0 / d0, nx - 1 - i
-        elif d0 < 0:
-            s0, tm0, td0, left0 = -ny * nz, (i - p0) / d0, -1.0 / d0, i
-        else:
-            s0, tm0, td0, left0 = 0, inf, inf, far
-        if d1 > 0:
-            s1, tm1, td1, left1 = nz, (j + 1 - p1) / d1, 1.0 / d1, ny - 1 - j
-        elif d1 < 0:
-            s1, tm1, td1, left1 = -nz, (j - p1) / d1, -1.0 / d1, j
-        else:
-            s1, tm1, td1, left1 = 0, inf, inf, far
-        if d2 > 0:
-            s2, tm2, td2, left2 = 1, (k + 1 - p2) / d2, 1.0 / d2, nz - 1 - k
-        elif d2 < 0:
-            s2, tm2, td2, left2 = -1, (k - p2) / d2, -1.0 / d2, k
-        else:
-            s2, tm2, td2, left2 = 0, inf, inf, far
-        x = x0
+        inside, x, c, st = walk_start(o, dirs[r], origin, shape, inv_v)
         val = 0
         n = 0
-        t = 0.0
-        while t < t_end and n < max_n:
+        ok = inside  # the camera outside the grid: every ray leaves it at once
+        while ok and st[0] < t_end and n < max_n:
             s = state[x]
             n += 1
             if s == 2:
@@ -369,27 +337,7 @@ def _utility_early_kernel(state, o, dirs, t_end, origin, shape, inv_v, max_n, ou
             if s == 0:
                 val = 1
                 break
-            if tm0 < tm1 and tm0 < tm2:
-                if left0 == 0:
-                    break
-                left0 -= 1
-                t = tm0
-                x += s0
-                tm0 += td0
-            elif tm1 < tm2:
-                if left1 == 0:
-                    break
-                left1 -= 1
-                t = tm1
-                x += s1
-                tm1 += td1
-            else:
-                if left2 == 0:
-                    break
-                left2 -= 1
-                t = tm2
-                x += s2
-                tm2 += td2
+            ok, x, st = walk_step(x, c, st)
         out[r] = val
 
 
@@ -410,7 +358,7 @@ def utility_map(state: np.ndarray, grid, T_world_cam: np.ndarray, max_range_m: f
     (same rays, same traversal, same rule; module docstring), several times faster."""
     assert state.dtype == np.uint8 and state.shape == (grid.n_voxels,), state.shape
     T = np.asarray(T_world_cam, dtype=np.float64)
-    dirs = _map_rays_cam_flat(geometry) @ T[:3, :3].T  # nbv.utility.map_rays_world, cached
+    dirs = map_rays_world(T, geometry)
     out = np.zeros(geometry.n_rays, dtype=np.uint8)
     _utility_early_kernel(state, T[:3, 3], dirs, float(max_range_m), grid.origin_index,
                           np.array(grid.shape, dtype=np.int64), 1.0 / grid.voxel_size_m,

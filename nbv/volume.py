@@ -179,62 +179,79 @@ def ray_ends(dirs: np.ndarray, depth_m: np.ndarray, depth_max_m: float) -> np.nd
 # --------------------------------------------------------------------------- #
 # numba kernels
 # --------------------------------------------------------------------------- #
+@numba.njit(cache=True, nogil=True, inline="always")
+def _axis_start(p, c, d, n, stride):
+    """One axis of a walk: (flat-index step, parameter of the first crossing, parameter
+    between crossings, cells left that way) for position p in cell c, direction d
+    (voxel units), n cells on the axis, ``stride`` flat indices a cell."""
+    if d > 0:
+        return stride, (c + 1 - p) / d, 1.0 / d, n - 1 - c
+    if d < 0:
+        return -stride, (c - p) / d, -1.0 / d, c
+    return 0, np.inf, np.inf, 1 << 62
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def walk_start(o, d, origin, shape, inv_v):
+    """Start the voxel walk (Amanatides & Woo) of the ray o + t d (world metres): (inside,
+    x, const, state). ``inside`` is False when o lies outside the grid (the walk enters
+    no voxel); x is the flat index of o's cell; ``walk_step`` advances (x, state).
+
+    The one traversal of the project: ``traverse`` and every kernel that walks rays
+    (observations, utility maps, Count) step with these two, so they all enter the same
+    voxels in the same order, and ``traverse_reference`` (plain numpy) checks them."""
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    p0 = o[0] * inv_v - origin[0]
+    p1 = o[1] * inv_v - origin[1]
+    p2 = o[2] * inv_v - origin[2]
+    i = int(np.floor(p0))
+    j = int(np.floor(p1))
+    k = int(np.floor(p2))
+    inside = not (i < 0 or j < 0 or k < 0 or i >= nx or j >= ny or k >= nz)
+    s0, tm0, td0, left0 = _axis_start(p0, i, d[0] * inv_v, nx, ny * nz)
+    s1, tm1, td1, left1 = _axis_start(p1, j, d[1] * inv_v, ny, nz)
+    s2, tm2, td2, left2 = _axis_start(p2, k, d[2] * inv_v, nz, 1)
+    return (inside, (i * ny + j) * nz + k, (s0, s1, s2, td0, td1, td2),
+            (0.0, tm0, tm1, tm2, left0, left1, left2))
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def walk_step(x, c, st):
+    """One step of the walk: (ok, x, state) with the next voxel's flat index and the
+    state's first field t, the ray parameter at which the walk entered it; ok is False
+    when the step would leave the grid (the walk ends). One step changes one axis, so
+    only that axis's cells left are checked, and the flat index moves by its stride."""
+    t, tm0, tm1, tm2, left0, left1, left2 = st
+    if tm0 < tm1 and tm0 < tm2:
+        if left0 == 0:
+            return False, x, st
+        return True, x + c[0], (tm0, tm0 + c[3], tm1, tm2, left0 - 1, left1, left2)
+    if tm1 < tm2:
+        if left1 == 0:
+            return False, x, st
+        return True, x + c[1], (tm1, tm0, tm1 + c[4], tm2, left0, left1 - 1, left2)
+    if left2 == 0:
+        return False, x, st
+    return True, x + c[2], (tm2, tm0, tm1, tm2 + c[5], left0, left1, left2 - 1)
+
+
 @numba.njit(cache=True, nogil=True)
 def traverse(o, d, t_end, origin, shape, inv_v, out):
     """Exact voxel traversal (Amanatides & Woo) of the ray o + t d, 0 <= t < t_end.
 
     o, d: world metres. Writes the flat indices of the in-grid voxels the ray
     enters at t < t_end into ``out`` (in order) and returns their count; stops at
-    the grid's boundary.
+    the grid's boundary (``walk_start``, ``walk_step``).
     """
-    nx, ny, nz = shape[0], shape[1], shape[2]
-    p0 = o[0] * inv_v - origin[0]
-    p1 = o[1] * inv_v - origin[1]
-    p2 = o[2] * inv_v - origin[2]
-    d0 = d[0] * inv_v
-    d1 = d[1] * inv_v
-    d2 = d[2] * inv_v
-    i = int(np.floor(p0))
-    j = int(np.floor(p1))
-    k = int(np.floor(p2))
-    inf = np.inf
-    if d0 > 0:
-        s0, tm0, td0 = 1, (i + 1 - p0) / d0, 1.0 / d0
-    elif d0 < 0:
-        s0, tm0, td0 = -1, (i - p0) / d0, -1.0 / d0
-    else:
-        s0, tm0, td0 = 0, inf, inf
-    if d1 > 0:
-        s1, tm1, td1 = 1, (j + 1 - p1) / d1, 1.0 / d1
-    elif d1 < 0:
-        s1, tm1, td1 = -1, (j - p1) / d1, -1.0 / d1
-    else:
-        s1, tm1, td1 = 0, inf, inf
-    if d2 > 0:
-        s2, tm2, td2 = 1, (k + 1 - p2) / d2, 1.0 / d2
-    elif d2 < 0:
-        s2, tm2, td2 = -1, (k - p2) / d2, -1.0 / d2
-    else:
-        s2, tm2, td2 = 0, inf, inf
+    inside, x, c, st = walk_start(o, d, origin, shape, inv_v)
+    if not inside:
+        return 0
     n = 0
-    t = 0.0
-    while t < t_end and n < out.shape[0]:
-        if i < 0 or j < 0 or k < 0 or i >= nx or j >= ny or k >= nz:
-            break
-        out[n] = (i * ny + j) * nz + k
+    ok = True
+    while ok and st[0] < t_end and n < out.shape[0]:
+        out[n] = x
         n += 1
-        if tm0 < tm1 and tm0 < tm2:
-            t = tm0
-            i += s0
-            tm0 += td0
-        elif tm1 < tm2:
-            t = tm1
-            j += s1
-            tm1 += td1
-        else:
-            t = tm2
-            k += s2
-            tm2 += td2
+        ok, x, st = walk_step(x, c, st)
     return n
 
 
@@ -265,10 +282,11 @@ def _integrate_kernel(state, o, dirs, depth, t_ends, origin, shape, inv_v, buf):
 
 
 @numba.njit(cache=True, nogil=True)
-def _observe_kernel(o, dirs, depth, t_ends, origin, shape, inv_v, buf, stamp_free,
+def _observe_kernel(o, dirs, depth, t_ends, origin, shape, inv_v, max_n, stamp_free,
                     stamp_occ, tag, free_out, occ_out):
     """One frame's observation as unique voxel lists; returns (n_free, n_occ). Each
-    ray is walked to ``t_ends[r]`` (``ray_ends``); a return occupies the voxel there.
+    ray is walked to ``t_ends[r]`` (``ray_ends``) as ``traverse`` walks it (at most
+    ``max_n`` voxels); a return occupies the voxel there.
 
     ``stamp_*`` are scratch grids holding the last frame tag that touched a voxel.
     The free list excludes the frame's own occupied voxels.
@@ -279,13 +297,16 @@ def _observe_kernel(o, dirs, depth, t_ends, origin, shape, inv_v, buf, stamp_fre
         d = dirs[r]
         t_end = t_ends[r]
         hv = _hit_voxel(o, d, t_end, origin, shape, inv_v) if depth[r] > 0.0 else -1
-        n = traverse(o, d, t_end, origin, shape, inv_v, buf)
-        for q in range(n):
-            x = buf[q]
+        inside, x, c, st = walk_start(o, d, origin, shape, inv_v)
+        n = 0
+        ok = inside
+        while ok and st[0] < t_end and n < max_n:
+            n += 1
             if x != hv and stamp_free[x] != tag:
                 stamp_free[x] = tag
                 free_out[nf] = x
                 nf += 1
+            ok, x, st = walk_step(x, c, st)
         if hv >= 0 and stamp_occ[hv] != tag:
             stamp_occ[hv] = tag
             occ_out[no] = hv
@@ -432,18 +453,18 @@ def observe_lists(grid: Grid, depth_m: np.ndarray, T_world_cam: np.ndarray, came
 
     shape = np.array(grid.shape, dtype=np.int64)
     inv_v = 1.0 / grid.voxel_size_m
-    buf = np.empty(max_steps(grid, depth_max_m, max_ray_length(camera)), dtype=np.int64)
+    max_n = max_steps(grid, depth_max_m, max_ray_length(camera))
     stamp_free = np.zeros(grid.n_voxels, dtype=np.int32)
     stamp_occ = np.zeros(grid.n_voxels, dtype=np.int32)
     n_rays = len(range(0, camera.height, pixel_stride)) * len(range(0, camera.width, pixel_stride))
-    free_out = np.empty(min(grid.n_voxels, n_rays * buf.shape[0]), dtype=np.int64)
+    free_out = np.empty(min(grid.n_voxels, n_rays * max_n), dtype=np.int64)
     occ_out = np.empty(min(grid.n_voxels, n_rays), dtype=np.int64)
     free_lists, occ_lists = [], []
     for tag, f in enumerate(tqdm(frames, desc="observe frames", unit="frame",
                                  disable=not progress, mininterval=1.0), start=1):
         o, dirs, depth = frame_rays(depth_m[f], T_world_cam[f], camera, pixel_stride)
         nf, no = _observe_kernel(o, dirs, depth, ray_ends(dirs, depth, depth_max_m),
-                                 grid.origin_index, shape, inv_v, buf, stamp_free, stamp_occ,
+                                 grid.origin_index, shape, inv_v, max_n, stamp_free, stamp_occ,
                                  tag, free_out, occ_out)
         free_lists.append(np.sort(free_out[:nf]).astype(np.int32))
         occ_lists.append(np.sort(occ_out[:no]).astype(np.int32))

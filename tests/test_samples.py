@@ -12,7 +12,7 @@ from nbv.render import render_views
 from nbv.room_volume import observe_room
 from nbv.samples import RoomContext, process_views, reference_sample, room_samples, view_combinations
 from nbv.scenes import build_scene
-from nbv.utility import DEFAULT_MAP, INPUT_SIZE, MapGeometry, scaled_depth_box
+from nbv.utility import DEFAULT_MAP, INPUT_SIZE, MapGeometry, scaled_depth_box, utility_inputs
 from nbv.views import make_view_graph
 from nbv.volume import make_grid, sphere_free_voxels
 
@@ -95,8 +95,9 @@ def test_fast_path_equals_straightforward_path(room, small_camera):
 def test_utility_is_low_inside_the_cameras_own_frustum(room, small_camera):
     out = process_views(room["ctx"], [40, 41])
     r0, r1, c0, c1 = scaled_depth_box(small_camera, 64)
-    inside = out["utility"][:, r0 + 2:r1 - 2, c0 + 2:c1 - 2]
-    assert inside.mean() < 0.02 < out["utility"].mean()
+    utility = utility_inputs(out["utility_map"])  # the network input the file derives
+    inside = utility[:, r0 + 2:r1 - 2, c0 + 2:c1 - 2]
+    assert inside.mean() < 0.02 < utility.mean()
 
 
 def test_more_history_explores_more(room):
@@ -286,12 +287,13 @@ def test_one_step_field_of_view_changes_maps_not_labels(room, default_views, sma
     one = MapGeometry(82.8, 72.0, 0.9)
     out = process_views(dataclasses.replace(room["ctx"], geometry=one), VIEWS)
     assert out["utility_map"].shape == (len(default_views["view"]), 80, 92)
-    assert out["utility"].shape[1:] == (64, 64)
+    assert utility_inputs(out["utility_map"]).shape[1:] == (64, 64)
     for k in ("gains", "label", "n_tied", "history"):
         np.testing.assert_array_equal(out[k], default_views[k])
     centre = default_views["utility_map"][:, 15:95, 14:106]
     assert (out["utility_map"] == centre).mean() > 0.999  # the same rays, to rounding
-    assert not np.array_equal(out["utility"], default_views["utility"])
+    assert not np.array_equal(utility_inputs(out["utility_map"]),
+                              utility_inputs(default_views["utility_map"]))
     gr = room["graph"]
     for s in range(0, len(out["view"]), 31):
         v = int(out["view"][s])
@@ -305,7 +307,7 @@ def test_input_size_changes_the_inputs_only(room, default_views, small_camera):
     from nbv.samples import view_inputs
 
     out = process_views(dataclasses.replace(room["ctx"], input_size=32), VIEWS)
-    assert out["utility"].shape[1:] == (32, 32)
+    assert "utility" not in out  # derived from the map on reading, at the file's size
     for k in ("utility_map", "gains", "label"):
         np.testing.assert_array_equal(out[k], default_views[k])
     v = view_inputs(room["depth"][:3], small_camera, 32, DEFAULT_MAP)
