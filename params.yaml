@@ -41,9 +41,11 @@ scenes:
             winding: auto}
 
 render:
-  backend: open3d            # open3d (Embree ray casting, CPU) | pyrender (OpenGL)
+  backend: pyrender          # pyrender (OpenGL; OSMesa on the CPU: 3 to 4x faster here) |
+                             # open3d (Embree ray casting). README "Render backends"
   pyrender_platform: osmesa  # osmesa (CPU) | egl (GPU)
-  jobs: 1                    # worker processes per room; 1 = in-process, all cores
+  jobs: 1                    # worker processes per room; 1 = in-process (measured fastest
+                             # here for both backends; README "Rooms per hour")
   compression: gzip          # lossless HDF5 filter for depth: none | lzf | gzip
 
 samples:
@@ -54,7 +56,8 @@ samples:
   tie_break: first           # tied best gains: first of up/down/left/right | random (seeded)
   all_zero: flag             # all-zero gains: flag (the dataset drops them) | drop here
   max_grid_voxels: 200000000 # memory bound of the dense grid (about 3 bytes a voxel)
-  jobs: 1                    # worker processes per room; 1 = in-process
+  jobs: auto                 # workers per room: threads for the frames' observations,
+                             # processes for the views; auto = one per core | 1 = in-process
   # The method's design choices (README "Ablations"; nbv/design.py). Files record a setting
   # only where it differs from these values, so at these defaults they are byte for byte
   # the files of the versions before the settings were parameters.

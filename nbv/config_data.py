@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import os
 import types
 import typing
 from dataclasses import dataclass
@@ -185,8 +186,9 @@ class Samples:
     """Samples whose gains are all 0: keep them flagged (the dataset drops them) or drop."""
     max_grid_voxels: int
     """Memory bound of the dense voxel grid (3 bytes a voxel at peak)."""
-    jobs: int
-    """Worker processes per room (fork); 1 = in-process."""
+    jobs: int | Literal["auto"]
+    """Workers per room: threads for the frames' observations, processes (fork) for the
+    views; 1 = in-process; auto = one per core (``workers``)."""
     map_fov_deg: tuple[float, float]
     """The utility map's field of view, horizontal and vertical degrees, centred on the
     optical axis (the authors' two-step neighbourhood: [108, 99]; one step: [82.8, 72])."""
@@ -197,6 +199,11 @@ class Samples:
     OracleDepth, OracleDepth2, OracleDepth3)."""
     input_size: int
     """Side of the networks' square inputs (the utility map and depth resized to it)."""
+
+    @property
+    def workers(self) -> int:
+        """``jobs`` as a count: ``auto`` is the machine's cores (``os.cpu_count``)."""
+        return (os.cpu_count() or 1) if self.jobs == "auto" else self.jobs
 
     def validate(self, key: str) -> None:
         if not self.map_step_deg > 0:
@@ -222,7 +229,7 @@ class Samples:
                 raise ConfigError(f"{key}.levels[{i}]: must be in [0, 1], got {level}")
         if self.max_combinations < 1:
             raise ConfigError(f"{key}.max_combinations: must be >= 1, got {self.max_combinations}")
-        for name in ("pixel_stride", "jobs", "max_grid_voxels"):
+        for name in ("pixel_stride", "max_grid_voxels") + (("jobs",) if self.jobs != "auto" else ()):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{key}.{name}: must be >= 1, got {getattr(self, name)}")
         if self.free_margin_m < 0:

@@ -84,14 +84,14 @@ def room_volume(frames, bounds_m: np.ndarray, base, cfg, progress: bool = False,
         bounds_m: (2, 3) mesh bounds.
         base, cfg: the ``base`` and ``samples`` sections of params.yaml.
         scheduler: a Dask cluster for the frames (``nbv.runner.map_chunks``); None: local,
-            ``cfg.jobs`` worker processes.
+            ``cfg.workers`` workers (``samples.jobs``).
     """
     centre = np.asarray(frames.attrs["centre_m"], dtype=np.float64)
     grid = make_grid(bounds_m, centre, base.sphere.radius_m, base.depth_max_m, frames.camera,
                      base.voxel_size_m, cfg.max_grid_voxels)
     sphere = sphere_free_voxels(grid, centre, base.sphere.radius_m, cfg.free_margin_m)
     obs = observe_room(grid, frames.depth_m, frames.graph.T_world_cam, frames.camera,
-                       base.depth_max_m, cfg.pixel_stride, sphere, cfg.jobs, scheduler,
+                       base.depth_max_m, cfg.pixel_stride, sphere, cfg.workers, scheduler,
                        progress)
     return RoomVolume(grid=grid, sphere_free=sphere, obs=obs)
 

@@ -258,7 +258,7 @@ def build_room_samples(room: str, frames, vol: RoomVolume, base, cfg,
                       max_combinations=cfg.max_combinations, seed=base.seed,
                       depth_max_m=base.depth_max_m, tie_break=cfg.tie_break, geometry=geometry,
                       lookahead=cfg.lookahead, input_size=cfg.input_size)
-    arrays = room_samples(ctx, cfg.jobs, scheduler, progress)
+    arrays = room_samples(ctx, cfg.workers, scheduler, progress)
     if cfg.all_zero == "drop":
         keep = ~arrays["all_zero"]
         arrays = {k: a[keep] for k, a in arrays.items()}

@@ -5,6 +5,7 @@ their implied values (``nbv.design``)."""
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 from nbv import design
 from nbv.config_data import load_data_params, section_hash
@@ -38,7 +39,9 @@ def main(argv=None) -> None:
     seconds = round(time.perf_counter() - t0, 1)  # printed, not stored: outputs are
     # a function of their inputs and parameters (README, "Same inputs, same bytes")
     attrs = {"room": args.room, "n_views": frames.graph.n_views, "seed": base.seed,
-             "params_hash": section_hash(cfg, design.IMPLIED) + section_hash(base),
+             # samples.jobs hashed as 1: how many workers ran never changes the arrays
+             "params_hash": section_hash(replace(cfg, jobs=1), design.IMPLIED)
+             + section_hash(base),
              "depth_max_m": base.depth_max_m, **design.recorded(design.data_settings(cfg))}
     with atomic_dir(args.out) as tmp:
         write_samples(tmp / SAMPLES_FILE, arrays, attrs)

@@ -13,7 +13,7 @@ def test_project_params_load(params):
     assert params.base.camera.width == 640 and params.base.camera.fx == pytest.approx(520.40)
     assert params.base.depth_max_m == 5.5 and params.base.voxel_size_m == 0.05
     assert params.base.sphere.radius_m == 0.20
-    assert params.render.backend == "open3d"
+    assert params.render.backend == "pyrender"
     for name in params.rooms:
         params.scenes.room(name)  # every listed room is defined
     with pytest.raises(dataclasses.FrozenInstanceError):
@@ -82,3 +82,26 @@ def test_missing_file_and_bad_yaml(tmp_path):
     bad.write_text("base: [1, 2\n")
     with pytest.raises(ConfigError, match="not valid YAML"):
         load_params(bad)
+
+
+def test_samples_jobs_auto_is_one_worker_per_core(tmp_path):
+    """``samples.jobs: auto`` resolves to the machine's cores; another word or a count
+    below 1 is refused, naming the key."""
+    import os
+
+    import yaml
+
+    from nbv.config_data import ConfigError, load_data_params
+
+    raw = yaml.safe_load((ROOT / "params.yaml").read_text())
+    raw["samples"]["jobs"] = "auto"
+    (tmp_path / "p.yaml").write_text(yaml.safe_dump(raw))
+    assert load_data_params(tmp_path / "p.yaml").samples.workers == (os.cpu_count() or 1)
+    raw["samples"]["jobs"] = "many"
+    (tmp_path / "p.yaml").write_text(yaml.safe_dump(raw))
+    with pytest.raises(ConfigError, match="samples.jobs"):
+        load_data_params(tmp_path / "p.yaml")
+    raw["samples"]["jobs"] = 0
+    (tmp_path / "p.yaml").write_text(yaml.safe_dump(raw))
+    with pytest.raises(ConfigError, match="samples.jobs: must be >= 1"):
+        load_data_params(tmp_path / "p.yaml")
