@@ -52,6 +52,62 @@ stages:
       outs:
         - data/scenes/${key}
 
+  houses:
+    foreach: ${scenes.houses}
+    do:
+      cmd: python -m stages.houses --house ${key} --out data/houses/${key}
+      deps:
+        - ${item.path}
+        - stages/_common.py
+        - stages/houses.py
+        - nbv/camera.py
+        - nbv/config_data.py
+        - nbv/houses.py
+        - nbv/io.py
+        - nbv/names.py
+        - nbv/procedural.py
+        - nbv/render.py
+        - nbv/runner.py
+        - nbv/scenefile.py
+        - nbv/scenes.py
+        - nbv/viz.py
+      params:
+        - base.sphere
+        - base.depth_min_m
+        - base.depth_max_m
+        - samples.free_margin_m
+        - scenes.houses.${key}
+      outs:
+        - data/houses/${key}
+
+  scenes_house:
+    foreach: ${scenes.house_rooms}
+    do:
+      cmd: python -m stages.house_room --room ${key} --house data/houses/${item.house} --out data/scenes/${key}
+      deps:
+        - data/houses/${item.house}
+        - stages/_common.py
+        - stages/house_room.py
+        - nbv/camera.py
+        - nbv/config_data.py
+        - nbv/houses.py
+        - nbv/io.py
+        - nbv/names.py
+        - nbv/procedural.py
+        - nbv/render.py
+        - nbv/runner.py
+        - nbv/scenefile.py
+        - nbv/scenes.py
+        - nbv/viz.py
+      params:
+        - base.sphere
+        - base.depth_min_m
+        - base.depth_max_m
+        - samples.free_margin_m
+        - scenes.house_rooms.${key}
+      outs:
+        - data/scenes/${key}
+
   render:
     foreach: ${rooms}
     do:

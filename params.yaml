@@ -39,6 +39,14 @@ scenes:
                              # winding: auto (decided from the mesh; reversed -> flipped) | keep | flip}
     morse: {path: tests/data/morse_apartment.ply, up_axis: z, unit_scale: 1.0, centre_m: null,
             winding: auto}
+  houses: {}                 # meshes holding several rooms, one capture centre each (README
+                             # "Houses"): name: {path, up_axis, unit_scale, winding,
+                             # centres: auto | [[x, y, z], ...], count (auto: at most),
+                             # min_separation_m (auto)}; e.g.
+                             # apt: {path: scans/apt.glb, up_axis: y, centres: auto, count: 4}
+  house_rooms: {}            # the houses' rooms, <house>_<k>: {house, centre: k}, e.g.
+                             # apt_0: {house: apt, centre: 0}; list them in rooms too
+                             # (python -m nbv.cli houses <house> prints both)
 
 render:
   backend: pyrender          # pyrender (OpenGL; OSMesa on the CPU: 3 to 4x faster here) |

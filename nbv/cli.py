@@ -1,7 +1,9 @@
 """User-facing commands: ``python -m nbv.cli <command>`` (or ``nbv <command>``).
 
 Commands:
-  show-room     floor plan of a room at the capture height and a grid of depth images
+  show-room     floor plan of a room at the capture height and a grid of depth images;
+                of a house (scenes.houses): the floor plan of each storey with its centres
+  houses        a house's centres and the scenes.house_rooms entries of its rooms
   show-sample   one sample: depth, utility map, gains and label, the history's coverage
   inspect       a dataset shard: counts, balance, provenance; --png montage; --check
 """
@@ -19,11 +21,45 @@ os.environ.setdefault("NUMBA_THREADING_LAYER", "omp")
 DEFAULT_SHOW_VIEWS = (32, 43, 140, 144, 45, 12, 18, 23)
 
 
+def _house(args):
+    """The house ``args.room`` as its stage wrote it under ``--houses``, else built now
+    from params.yaml (``nbv.houses.build_house``); None when it is no house."""
+    from .config_data import load_data_params
+    from .houses import HOUSE_META, build_house, read_house
+
+    folder = Path(args.houses) / args.room
+    if (folder / HOUSE_META).is_file():
+        return read_house(folder)
+    params = load_data_params(args.params)
+    if args.room not in params.scenes.houses:
+        return None
+    return build_house(args.room, params)
+
+
+def houses(args) -> Path | None:
+    from .houses import house_room_entries
+
+    house = _house(args)
+    if house is None:
+        raise ValueError(f"{args.room!r} is not in scenes.houses (params {args.params})")
+    for k, c in enumerate(house.centres):
+        print(f"{args.room}_{k}: centre {[round(float(x), 3) for x in c]}")
+    print(house_room_entries(args.room, len(house.centres)), end="")
+    return None
+
+
 def show_room(args) -> Path:
     from .frames import FRAMES_FILE, read_frames
     from .scenefile import read_scene
     from .viz import room_overview_png
 
+    house = _house(args) if not (Path(args.scenes) / args.room).is_dir() else None
+    if house is not None:
+        from .houses import house_plan_png
+
+        out = Path(args.out or f"plots/{args.room}_plan.png")
+        radius = load_radius(args.params)
+        return house_plan_png(out, house, radius)
     scene = read_scene(Path(args.scenes) / args.room)
     frames = read_frames(Path(args.renders) / args.room / FRAMES_FILE)
     views = [int(v) for v in args.views]
@@ -35,6 +71,12 @@ def show_room(args) -> Path:
     return room_overview_png(out, scene.mesh, scene.centre_m, radius, frames.depth_m[views],
                              views, float(frames.attrs["depth_max_m"]),
                              title=f"{args.room}: floor plan and depth")
+
+
+def load_radius(params_path: str) -> float:
+    from .config_data import load_data_params
+
+    return load_data_params(params_path).base.sphere.radius_m
 
 
 def show_sample(args) -> Path:
@@ -95,7 +137,14 @@ def main(argv=None) -> None:
     s.add_argument("--renders", default="data/renders",
                    help="renders folder (default: data/renders)")
     s.add_argument("--views", nargs="+", default=DEFAULT_SHOW_VIEWS, help="view ids to show")
-    s.add_argument("--out", help="PNG path (default: plots/<room>_overview.png)")
+    s.add_argument("--houses", default="data/houses", help="houses folder (default: data/houses)")
+    s.add_argument("--params", default="params.yaml")
+    s.add_argument("--out", help="PNG path (default: plots/<room>_overview.png; a house: "
+                   "plots/<house>_plan.png)")
+    s = sub.add_parser("houses", help="a house's centres and its scenes.house_rooms entries")
+    s.add_argument("room", metavar="house")
+    s.add_argument("--houses", default="data/houses", help="houses folder (default: data/houses)")
+    s.add_argument("--params", default="params.yaml")
     s = sub.add_parser("show-sample", help="PNG: one sample with its history's coverage")
     s.add_argument("room")
     s.add_argument("index", type=int, help="sample index in the room's samples file")
@@ -106,10 +155,12 @@ def main(argv=None) -> None:
     s.add_argument("--out", help="PNG path (default: plots/<room>_sample<index>.png)")
     args = p.parse_args(argv)
     try:
-        out = {"show-room": show_room, "show-sample": show_sample}[args.command](args)
+        out = {"show-room": show_room, "show-sample": show_sample,
+               "houses": houses}[args.command](args)
     except (ValueError, OSError) as exc:
         sys.exit(f"error: {exc}")
-    print(out)
+    if out is not None:
+        print(out)
 
 
 if __name__ == "__main__":

@@ -130,28 +130,86 @@ class MeshRoom:
 
 
 @dataclass(frozen=True)
+class House:
+    """A mesh holding several rooms (``scenes.houses.<name>``, ``nbv.houses``): one capture
+    centre per room, given or proposed; its rooms are ``scenes.house_rooms`` entries."""
+
+    path: str
+    """Mesh file, relative to the project root (a DVC dependency of the house stage)."""
+    up_axis: Literal["x", "y", "z", "-x", "-y", "-z"] = "z"
+    unit_scale: float = 1.0
+    winding: Literal["auto", "keep", "flip"] = "auto"
+    centres: Literal["auto"] | tuple[tuple[float, float, float], ...] = "auto"
+    """auto: proposed room by room on every storey (``nbv.houses``); or the list of
+    capture centres, world metres."""
+    count: int = 4
+    """auto: at most this many centres."""
+    min_separation_m: float = 2.0
+    """auto: centres at least this far apart."""
+
+    def validate(self, key: str) -> None:
+        if not self.path:
+            raise ConfigError(f"{key}.path: a house needs a path")
+        _positive(self, key, "unit_scale", "min_separation_m")
+        if self.count < 1:
+            raise ConfigError(f"{key}.count: must be >= 1, got {self.count}")
+        if self.centres != "auto" and not self.centres:
+            raise ConfigError(f"{key}.centres: auto, or list at least one centre")
+
+
+@dataclass(frozen=True)
+class HouseRoom:
+    """One room of a house (``scenes.house_rooms.<house>_<centre>``): the house's mesh
+    with its capture centre ``centre`` (0-based, in the house's ``house.json`` order)."""
+
+    house: str
+    centre: int
+
+
+@dataclass(frozen=True)
 class Scenes:
     procedural: Procedural
     procedural_rooms: dict[str, ProceduralRoom]
     mesh_rooms: dict[str, MeshRoom]
+    houses: dict[str, House] = dataclasses.field(default_factory=dict)
+    house_rooms: dict[str, HouseRoom] = dataclasses.field(default_factory=dict)
 
     def validate(self, key: str) -> None:
-        both = set(self.procedural_rooms) & set(self.mesh_rooms)
-        if both:
-            raise ConfigError(f"{key}.mesh_rooms.{sorted(both)[0]}: also defined in "
-                              f"{key}.procedural_rooms")
-        for name in [*self.procedural_rooms, *self.mesh_rooms]:
+        kinds = {"procedural_rooms": self.procedural_rooms, "mesh_rooms": self.mesh_rooms,
+                 "house_rooms": self.house_rooms}
+        seen: dict[str, str] = {}
+        for kind, rooms in kinds.items():
+            for name in rooms:
+                if name in seen:
+                    raise ConfigError(f"{key}.{kind}.{name}: also defined in {key}.{seen[name]}")
+                seen[name] = kind
+        for name in [*seen, *self.houses]:
             if not name or not name.replace("_", "").replace("-", "").isalnum():
                 raise ConfigError(f"{key}: room name {name!r}: use letters, digits, '_' "
                                   "and '-' only (names become folder names)")
+        for name, entry in self.house_rooms.items():
+            where = f"{key}.house_rooms.{name}"
+            if entry.house not in self.houses:
+                raise ConfigError(f"{where}.house: {entry.house!r} is not in {key}.houses")
+            if entry.centre < 0:
+                raise ConfigError(f"{where}.centre: must be >= 0, got {entry.centre}")
+            if name != f"{entry.house}_{entry.centre}":
+                raise ConfigError(f"{where}: a house room is named <house>_<centre>: "
+                                  f"{entry.house}_{entry.centre}")
 
-    def room(self, name: str) -> ProceduralRoom | MeshRoom:
+    def room(self, name: str) -> ProceduralRoom | MeshRoom | HouseRoom:
         if name in self.procedural_rooms:
             return self.procedural_rooms[name]
         if name in self.mesh_rooms:
             return self.mesh_rooms[name]
-        raise ConfigError(f"rooms: {name!r} is defined in neither scenes.procedural_rooms "
-                          "nor scenes.mesh_rooms")
+        if name in self.house_rooms:
+            return self.house_rooms[name]
+        hint = ""
+        if name in self.houses:
+            hint = (f"; {name!r} is a house: list its rooms, scenes.house_rooms entries "
+                    f"{name}_0, {name}_1, ... (python -m nbv.cli houses {name} prints them)")
+        raise ConfigError(f"rooms: {name!r} is defined in none of scenes.procedural_rooms, "
+                          f"scenes.mesh_rooms and scenes.house_rooms{hint}")
 
 
 @dataclass(frozen=True)

@@ -40,7 +40,7 @@ import numpy as np
 import trimesh
 
 from . import __version__
-from .config_data import Base, DataParams, ProceduralRoom
+from .config_data import Base, DataParams, HouseRoom, ProceduralRoom
 from .io import sha256_file
 from .scenefile import (  # noqa: F401  (re-exported: the scene file's names)
     SCENE_MESH,
@@ -334,6 +334,9 @@ def build_scene(name: str, params: DataParams, root: str | Path = ".") -> Scene:
     """
     base = params.base
     room = params.scenes.room(name)
+    if isinstance(room, HouseRoom):
+        raise SceneError(f"scenes.house_rooms.{name}: a house room is built from its house's "
+                         "folder (nbv.houses.house_room_scene; the scenes stage's --house)")
     need = min_capture_clearance_m(base, params.samples.free_margin_m)
     if isinstance(room, ProceduralRoom):
         from .procedural import generate_room

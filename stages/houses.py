@@ -1,0 +1,32 @@
+"""DVC stage ``houses@<house>``: a mesh holding several rooms -> its normalised mesh, its
+capture centres (given, or proposed room by room on every storey: ``nbv.houses``) in
+``house.json``, and ``plan.png``, a floor plan per storey with the centres."""
+
+from __future__ import annotations
+
+from nbv.config_data import load_data_params
+from nbv.houses import build_house, house_room_entries, write_house
+from nbv.io import atomic_dir
+from nbv.scenes import SceneError
+from stages._common import exit_on, stage_args
+
+
+def main(argv=None) -> None:
+    args, params = stage_args(__doc__, argv, load_data_params,
+                              house="house name in params.yaml (scenes.houses)",
+                              out="output folder of the house")
+    with exit_on(SceneError):
+        house = build_house(args.house, params)
+    with atomic_dir(args.out) as tmp:
+        write_house(house, tmp, params.base.sphere.radius_m)
+    n = len(house.meta["centres_m"])
+    listed = [r for r in house.meta["rooms"] if r in params.scenes.house_rooms]
+    print(f"{args.house}: {len(house.meta['storeys_z_m'])} storey(s), {n} centre(s) "
+          f"({house.meta['centres_chosen']}) -> {args.out}")
+    if len(listed) < n:
+        print(f"{args.house}: {n - len(listed)} of its rooms are not in scenes.house_rooms; "
+              f"its entries:\n{house_room_entries(args.house, n)}")
+
+
+if __name__ == "__main__":
+    main()
