@@ -49,8 +49,9 @@ scenes:
                              # (python -m nbv.cli houses <house> prints both)
 
 render:
-  backend: pyrender          # pyrender (OpenGL; OSMesa on the CPU: 3 to 4x faster here) |
-                             # open3d (Embree ray casting). README "Render backends"
+  backend: auto              # auto: pyrender (OpenGL; OSMesa on the CPU) up to 200,000
+                             # faces, open3d (Embree ray casting) above | pyrender | open3d
+                             # (README "Render backends": the faster of the two per mesh)
   pyrender_platform: osmesa  # osmesa (CPU) | egl (GPU)
   jobs: 1                    # worker processes per room; 1 = in-process (measured fastest
                              # here for both backends; README "Rooms per hour")

@@ -214,7 +214,9 @@ class Scenes:
 
 @dataclass(frozen=True)
 class Render:
-    backend: Literal["open3d", "pyrender"]
+    backend: Literal["auto", "open3d", "pyrender"]
+    """auto: pyrender for meshes of at most ``nbv.render.AUTO_PYRENDER_MAX_FACES`` faces,
+    open3d above (``nbv.render.choose_backend``)."""
     pyrender_platform: Literal["osmesa", "egl"]
     jobs: int
     """Worker processes per room (1 = in-process; Open3D then uses every core)."""

@@ -5,10 +5,15 @@ missed, or the hit is nearer than ``depth_min_m`` or farther than ``depth_max_m`
 Pixel (u, v) is the ray through the pixel centre (u + 0.5, v + 0.5); camera frame
 OpenCV (x right, y down, z forward); poses are ``T_world_cam``.
 
-* ``open3d`` (default): Embree ``RaycastingScene`` on the CPU, no GL. Ray
-  directions are built with camera z = 1, so ``t_hit`` is z-depth.
+* ``open3d``: Embree ``RaycastingScene`` on the CPU, no GL. Ray directions are built
+  with camera z = 1, so ``t_hit`` is z-depth.
 * ``pyrender``: OpenGL rasterisation (OSMesa on a CPU machine, EGL with a GPU).
   Triangles are drawn with both windings and the linearised depth buffer is z-depth.
+* ``auto`` (the default, ``choose_backend``): pyrender for meshes of at most
+  ``AUTO_PYRENDER_MAX_FACES`` faces (3 to 6 times faster than open3d on a procedural
+  room or the MORSE apartment here), open3d above (OSMesa rasterises on the CPU and
+  slows with the face count: 1.6 times open3d's frame time at 1.2M faces). The render
+  file records the backend that ran.
 """
 
 from __future__ import annotations
@@ -24,6 +29,18 @@ import trimesh
 from .camera import Camera
 
 BACKENDS = ("open3d", "pyrender")
+AUTO_PYRENDER_MAX_FACES = 200_000
+"""``render.backend: auto`` renders meshes of at most this many faces with pyrender
+(README "Render backends": pyrender's CPU frame time grows with the faces, open3d's
+barely)."""
+
+
+def choose_backend(setting: str, mesh: trimesh.Trimesh) -> str:
+    """The backend ``render.backend`` names; ``auto``: pyrender up to
+    ``AUTO_PYRENDER_MAX_FACES`` faces, open3d above."""
+    if setting != "auto":
+        return setting
+    return "pyrender" if len(mesh.faces) <= AUTO_PYRENDER_MAX_FACES else "open3d"
 
 
 class DepthRenderer(Protocol):

@@ -13,7 +13,7 @@ def test_project_params_load(params):
     assert params.base.camera.width == 640 and params.base.camera.fx == pytest.approx(520.40)
     assert params.base.depth_max_m == 5.5 and params.base.voxel_size_m == 0.05
     assert params.base.sphere.radius_m == 0.20
-    assert params.render.backend == "pyrender"
+    assert params.render.backend == "auto"
     for name in params.rooms:
         params.scenes.room(name)  # every listed room is defined
     with pytest.raises(dataclasses.FrozenInstanceError):

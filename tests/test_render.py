@@ -184,3 +184,21 @@ def test_render_file_reads_the_previous_schema(tmp_path, small_camera):
 
 
 # A failure in the middle of write_frames: tests/test_atomic.py.
+
+
+def test_auto_backend_is_pyrender_for_small_meshes_and_open3d_for_scans(params):
+    """``render.backend: auto`` (the default): pyrender up to the face limit, where it is
+    the faster here; open3d for scan-sized meshes, where OSMesa's CPU rasteriser is not
+    (README "Render backends"). A named backend is taken as it is."""
+    import trimesh
+
+    from nbv.render import AUTO_PYRENDER_MAX_FACES, choose_backend
+
+    small = trimesh.creation.box()
+    big = trimesh.creation.icosphere(subdivisions=7)  # 327,680 faces
+    assert len(big.faces) > AUTO_PYRENDER_MAX_FACES >= len(small.faces)
+    assert params.render.backend == "auto"
+    assert choose_backend("auto", small) == "pyrender"
+    assert choose_backend("auto", big) == "open3d"
+    assert choose_backend("open3d", small) == "open3d"
+    assert choose_backend("pyrender", big) == "pyrender"
