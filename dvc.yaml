@@ -92,13 +92,11 @@ stages:
         - nbv/config_data.py
         - nbv/houses.py
         - nbv/io.py
-        - nbv/names.py
         - nbv/procedural.py
         - nbv/render.py
         - nbv/runner.py
         - nbv/scenefile.py
         - nbv/scenes.py
-        - nbv/viz.py
       params:
         - base.sphere
         - base.depth_min_m

@@ -55,7 +55,7 @@ def show_room(args) -> Path:
 
     house = _house(args) if not (Path(args.scenes) / args.room).is_dir() else None
     if house is not None:
-        from .houses import house_plan_png
+        from .viz import house_plan_png
 
         out = Path(args.out or f"plots/{args.room}_plan.png")
         radius = load_radius(args.params)

@@ -5,9 +5,10 @@ capture centres (given, or proposed room by room on every storey: ``nbv.houses``
 from __future__ import annotations
 
 from nbv.config_data import load_data_params
-from nbv.houses import build_house, house_room_entries, write_house
+from nbv.houses import HOUSE_PLAN, build_house, house_room_entries, write_house
 from nbv.io import atomic_dir
 from nbv.scenes import SceneError
+from nbv.viz import house_plan_png
 from stages._common import exit_on, stage_args
 
 
@@ -18,7 +19,8 @@ def main(argv=None) -> None:
     with exit_on(SceneError):
         house = build_house(args.house, params)
     with atomic_dir(args.out) as tmp:
-        write_house(house, tmp, params.base.sphere.radius_m)
+        write_house(house, tmp)
+        house_plan_png(tmp / HOUSE_PLAN, house, params.base.sphere.radius_m)
     n = len(house.meta["centres_m"])
     listed = [r for r in house.meta["rooms"] if r in params.scenes.house_rooms]
     print(f"{args.house}: {len(house.meta['storeys_z_m'])} storey(s), {n} centre(s) "

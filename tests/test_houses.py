@@ -135,8 +135,7 @@ def test_a_house_room_past_the_houses_centres_is_refused(tmp_path):
     mesh = two_room_house(1)
     meta = {"house": "h", "centres_m": [[2.0, 2.0, 1.5]], "rooms": ["h_0"],
             "storeys_z_m": [0.0], "centres_chosen": "given"}
-    write_house(HouseFolder(mesh=mesh, meta=meta), tmp_path / "h", 0.2)
-    assert (tmp_path / "h" / "plan.png").stat().st_size > 0
+    write_house(HouseFolder(mesh=mesh, meta=meta), tmp_path / "h")
     params = load_data_params(_params(tmp_path, {"h": {"path": "h.ply"}},
                                       {"h_0": {"house": "h", "centre": 0},
                                        "h_1": {"house": "h", "centre": 1}}))
