@@ -351,3 +351,23 @@ def test_samples_file_stores_packed_maps_and_derives_the_input(tmp_path):
     again, _ = read_samples(old)
     assert all(np.array_equal(again[k], a) for k, a in arrays.items())
     assert new.stat().st_size < old.stat().st_size
+
+
+def test_the_samples_file_does_not_depend_on_the_workers(staged, monkeypatch):
+    """``samples.jobs`` 1 and 2 (threads for the observations, processes for the views)
+    write the same arrays and the same attributes, the parameter hash included."""
+    import h5py
+
+    from nbv.samplefile import SAMPLES_FILE
+
+    one = run_samples_stage(staged, monkeypatch, "jobs1", jobs=1)
+    two = run_samples_stage(staged, monkeypatch, "jobs2", jobs=2)
+    assert one.keys() == two.keys()
+    for k in one:
+        np.testing.assert_array_equal(one[k], two[k])
+    attrs = []
+    for name in ("jobs1", "jobs2"):
+        with h5py.File(staged["root"] / name / SAMPLES_FILE) as f:
+            attrs.append({k: (v.tolist() if hasattr(v, "tolist") else v)
+                          for k, v in f.attrs.items()})
+    assert attrs[0] == attrs[1] and "params_hash" in attrs[0]
