@@ -43,7 +43,7 @@ import trimesh
 
 from . import __version__
 from .config_data import DataParams, House
-from .io import atomic_path, sha256_file, write_json
+from .io import atomic_path, write_json
 from .scenefile import SCENE_MESH, Scene, SceneError, load_mesh_file
 
 HOUSE_META = "house.json"
@@ -189,32 +189,12 @@ class HouseFolder:
 def build_house(name: str, params: DataParams, root: str | Path = ".") -> HouseFolder:
     """Load house ``name`` (``scenes.houses.<name>``), decide its winding, and take or
     propose its centres; every centre passes the checks of a mesh room's given centre."""
-    from .scenes import (
-        _raycaster,
-        decide_winding,
-        flipped,
-        min_capture_clearance_m,
-        validate_centre,
-        winding_vote,
-    )
+    from .scenes import load_user_mesh, min_capture_clearance_m, validate_centre
 
     house: House = params.scenes.houses[name]
     base = params.base
     key = f"scenes.houses.{name}"
-    path = Path(house.path)
-    if not path.is_absolute():
-        path = Path(root) / path
-    where = f"{path} ({key})"
-    try:
-        mesh = load_mesh_file(path, house.up_axis, house.unit_scale)
-    except SceneError as exc:
-        raise SceneError(f"{exc} ({key}.path)") from None
-    raycaster = _raycaster(mesh)
-    vote = winding_vote(mesh, raycaster)
-    decided = decide_winding(vote, house.winding, where, f"{key}.winding")
-    if decided == "flip":
-        mesh = flipped(mesh)
-        raycaster = _raycaster(mesh)
+    mesh, raycaster, where, prov = load_user_mesh(house, key, root)
     need = min_capture_clearance_m(base, params.samples.free_margin_m)
     if house.centres == "auto":
         centres, floors = propose_centres(mesh, base.sphere.capture_height_m, need,
@@ -228,10 +208,7 @@ def build_house(name: str, params: DataParams, root: str | Path = ".") -> HouseF
         validate_centre(mesh, np.asarray(c), need, base.depth_max_m, f"{where} centre {k}",
                         centre_key=f"{key}.centres[{k}]", winding_key=f"{key}.winding",
                         scene=raycaster)
-    meta = {"house": name, "source": "mesh", "path": house.path, "sha256": sha256_file(path),
-            "up_axis": house.up_axis, "unit_scale": house.unit_scale,
-            "winding": {"setting": house.winding, "decided": decided, **vote},
-            "centres_chosen": chosen, "count": house.count,
+    meta = {"house": name, **prov, "centres_chosen": chosen, "count": house.count,
             "min_separation_m": house.min_separation_m,
             "storeys_z_m": [round(f, 6) for f in floors],
             "centres_m": [[round(x, 9) for x in c] for c in centres],

@@ -322,6 +322,35 @@ def procedural_seed(base_seed: int, room_seed: int) -> list[int]:
     return [int(base_seed), int(room_seed)]
 
 
+def load_user_mesh(entry, key: str, root: str | Path = "."):
+    """A user's mesh file (a ``scenes.mesh_rooms`` or ``scenes.houses`` entry: ``path``,
+    ``up_axis``, ``unit_scale``, ``winding``) in the world frame, its winding decided
+    (module docstring): (mesh, its Open3D raycasting scene, ``where`` for errors,
+    provenance). Errors name ``key``'s leaves.
+
+    Args:
+        root: folder that a relative path is resolved against.
+    """
+    path = Path(entry.path)
+    if not path.is_absolute():
+        path = Path(root) / path
+    where = f"{path} ({key})"
+    try:
+        mesh = load_mesh_file(path, entry.up_axis, entry.unit_scale)
+    except SceneError as exc:
+        raise SceneError(f"{exc} ({key}.path)") from None
+    raycaster = _raycaster(mesh)
+    vote = winding_vote(mesh, raycaster)
+    decided = decide_winding(vote, entry.winding, where, f"{key}.winding")
+    if decided == "flip":
+        mesh = flipped(mesh)
+        raycaster = _raycaster(mesh)
+    prov = {"source": "mesh", "path": entry.path, "sha256": sha256_file(path),
+            "up_axis": entry.up_axis, "unit_scale": entry.unit_scale,
+            "winding": {"setting": entry.winding, "decided": decided, **vote}}
+    return mesh, raycaster, where, prov
+
+
 def build_scene(name: str, params: DataParams, root: str | Path = ".") -> Scene:
     """Build room ``name`` of ``params.yaml`` (procedural or from a mesh file).
 
@@ -356,23 +385,7 @@ def build_scene(name: str, params: DataParams, root: str | Path = ".") -> Scene:
         raycaster = None
     else:
         key = f"scenes.mesh_rooms.{name}"
-        path = Path(room.path)
-        if not path.is_absolute():
-            path = Path(root) / path
-        where = f"{path} ({key})"
-        try:
-            mesh = load_mesh_file(path, room.up_axis, room.unit_scale)
-        except SceneError as exc:
-            raise SceneError(f"{exc} ({key}.path)") from None
-        raycaster = _raycaster(mesh)
-        vote = winding_vote(mesh, raycaster)
-        decided = decide_winding(vote, room.winding, where, f"{key}.winding")
-        if decided == "flip":
-            mesh = flipped(mesh)
-            raycaster = _raycaster(mesh)
-        prov = {"source": "mesh", "path": room.path, "sha256": sha256_file(path),
-                "up_axis": room.up_axis, "unit_scale": room.unit_scale,
-                "winding": {"setting": room.winding, "decided": decided, **vote}}
+        mesh, raycaster, where, prov = load_user_mesh(room, key, root)
         keys = {"centre_key": f"{key}.centre_m", "winding_key": f"{key}.winding"}
         if room.centre_m is None:
             centre = choose_centre(mesh, base.sphere.capture_height_m, need,
