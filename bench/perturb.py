@@ -40,7 +40,7 @@ import numpy as np  # noqa: E402
 from nbv.camera import Camera  # noqa: E402
 from nbv.config import load_params  # noqa: E402
 from nbv.frames import DEPTH_STEP_M, Frames, quantise_depth, read_frames, write_frames  # noqa: E402
-from nbv.render import render_views  # noqa: E402
+from nbv.render import choose_backend, render_views  # noqa: E402
 from nbv.room_volume import room_volume  # noqa: E402
 from nbv.samples import build_room_samples  # noqa: E402
 from nbv.scenes import build_scene  # noqa: E402
@@ -111,7 +111,8 @@ def main() -> None:
     graph = make_view_graph(scene.centre_m, sphere.radius_m, sphere.neighbour_radius_m,
                             sphere.subdivisions)
     raw = render_views(scene.mesh, graph.T_world_cam, camera, base.depth_min_m,
-                       base.depth_max_m, params.render.backend, params.render.pyrender_platform,
+                       base.depth_max_m, choose_backend(params.render.backend, scene.mesh),
+                       params.render.pyrender_platform,
                        params.render.jobs)
     moved = one_ulp(raw)
     q_raw, q_moved = quantise_depth(raw), quantise_depth(moved)

@@ -28,7 +28,7 @@ import numpy as np  # noqa: E402
 
 from nbv.config import load_params  # noqa: E402
 from nbv.frames import write_frames  # noqa: E402
-from nbv.render import make_renderer, render_views  # noqa: E402
+from nbv.render import choose_backend, make_renderer, render_views  # noqa: E402
 from nbv.scenes import build_scene  # noqa: E402
 from nbv.views import make_view_graph  # noqa: E402
 
@@ -75,7 +75,8 @@ def main() -> None:
                             base.sphere.neighbour_radius_m, base.sphere.subdivisions)
     t0 = time.perf_counter()
     depth = render_views(scene.mesh, graph.T_world_cam, base.camera, base.depth_min_m,
-                         base.depth_max_m, params.render.backend, params.render.pyrender_platform,
+                         base.depth_max_m, choose_backend(params.render.backend, scene.mesh),
+                         params.render.pyrender_platform,
                          params.render.jobs)
     t_render = time.perf_counter() - t0
     with tempfile.TemporaryDirectory() as tmp:

@@ -93,6 +93,15 @@ def storeys(mesh: trimesh.Trimesh, scene=None) -> list[float]:
     return out
 
 
+def centre_storeys(centres, floors) -> list[int]:
+    """The storey of each centre: the highest floor at or below it (a centre lies
+    ``capture_height_m`` above its own floor, which may be nearer the floor above);
+    0 for a centre below every floor."""
+    floors = np.asarray(floors, dtype=np.float64)
+    return [max(int(np.searchsorted(floors, float(c[2]), side="right")) - 1, 0)
+            for c in centres]
+
+
 def _visible(scene, a: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """(N,) bool: the straight segment from point ``a`` to each of ``pts`` meets no
     surface (an Open3D ``RaycastingScene``)."""
@@ -251,7 +260,9 @@ def house_room_scene(room: str, params: DataParams, house_dir: str | Path) -> Sc
         raise SceneError(
             f"scenes.house_rooms.{room}.centre: {entry.centre}, but house {entry.house!r} has "
             f"{n} centre(s) ({Path(house_dir) / HOUSE_META}: rooms {house.meta['rooms']}); "
-            f"remove the room or raise scenes.houses.{entry.house}.count")
+            f"remove the room, or " + (f"raise scenes.houses.{entry.house}.count"
+                                       if house.meta.get("centres_chosen") == "automatic"
+                                       else f"add to scenes.houses.{entry.house}.centres"))
     if house.meta["house"] != entry.house:
         raise SceneError(f"{Path(house_dir) / HOUSE_META}: house {house.meta['house']!r}, "
                          f"but scenes.house_rooms.{room}.house is {entry.house!r}")

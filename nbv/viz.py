@@ -136,9 +136,11 @@ def house_plan_png(path: str | Path, house, sphere_radius_m: float) -> Path:
     floors = house.meta.get("storeys_z_m") or [float(house.mesh.bounds[0][2])]
     fig, axes = plt.subplots(1, len(floors), figsize=(6 * len(floors), 6), dpi=100,
                              squeeze=False, layout="constrained")
+    from .houses import centre_storeys
+
+    storey_of = centre_storeys(centres, floors)
     for s, (ax, zf) in enumerate(zip(axes[0], floors)):
-        mine = [k for k, c in enumerate(centres)
-                if int(np.argmin([abs(c[2] - f) for f in floors])) == s]
+        mine = [k for k in range(len(centres)) if storey_of[k] == s]
         cut_z = centres[mine[0]][2] if mine else zf + 1.5
         seg = floor_slice(house.mesh, cut_z)
         ax.add_collection(LineCollection(seg, colors="k", linewidths=1.0))

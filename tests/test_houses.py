@@ -176,3 +176,12 @@ def test_dvc_repro_turns_a_house_into_its_rooms(tmp_path):
                          capture_output=True, text=True, env=tiny_project.ENV)
     assert cli.returncode == 0, cli.stderr
     assert (work / "plots" / "two_plan.png").stat().st_size > 0
+
+
+def test_a_centre_belongs_to_the_floor_below_it():
+    """A centre 1.5 m above the ground floor is nearer the upper floor (2.7 m) than its
+    own; it is the ground floor's (the plan draws it there)."""
+    from nbv.houses import centre_storeys
+
+    assert centre_storeys([[0, 0, 1.5], [0, 0, 4.2], [0, 0, 2.69], [0, 0, -1.0]],
+                          [0.0, 2.7]) == [0, 1, 0, 0]
