@@ -37,7 +37,7 @@ def test_project_params_load(params):
      "scenes.mesh_rooms.morse.up_axis"),
     (lambda r: r["scenes"]["mesh_rooms"]["morse"].update(winding="inward"),
      "scenes.mesh_rooms.morse.winding: expected one of ['auto', 'keep', 'flip']"),
-    (lambda r: r.update(rooms=["room_000", "nowhere"]), "'nowhere' is defined in neither"),
+    (lambda r: r.update(rooms=["room_000", "nowhere"]), "'nowhere' is defined in none of"),
     (lambda r: r.update(rooms=["room_000", "room_000"]), "listed twice"),
     (lambda r: r.update(extra={}), "extra: unknown key"),
     (lambda r: r["samples"].update(levels=[0.0, 1.2]), "samples.levels[1]: must be in [0, 1]"),

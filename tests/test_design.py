@@ -41,9 +41,13 @@ def test_the_defaults_are_the_implied_settings(params):
 def test_default_samples_hash_is_the_one_before_the_new_keys(params):
     """The samples files' ``params_hash`` at the defaults: 000dace070a5b696 is what
     ``section_hash(params.samples)`` gave before the design settings were keys of the
-    section (computed with that version's code on this params.yaml)."""
-    assert section_hash(params.samples, design.IMPLIED) == "000dace070a5b696"
-    one_step = dataclasses.replace(params.samples, map_fov_deg=(82.8, 72.0))
+    section (computed with that version's code on this params.yaml, whose
+    ``samples.jobs`` was 1; the stage hashes ``jobs`` as 1 whatever it is,
+    ``stages/samples.py``, tested by test_samples.py's
+    test_the_samples_file_does_not_depend_on_the_workers)."""
+    samples = dataclasses.replace(params.samples, jobs=1)
+    assert section_hash(samples, design.IMPLIED) == "000dace070a5b696"
+    one_step = dataclasses.replace(samples, map_fov_deg=(82.8, 72.0))
     assert section_hash(one_step, design.IMPLIED) != "000dace070a5b696"
 
 
