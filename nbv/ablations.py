@@ -21,8 +21,10 @@ The one-step field of view: the authors' two-step map is the sensor's extent (0.
 x 0.25 pi) enlarged by 0.28 pi x 0.30 pi; one step enlarges it by half of that,
 0.46 pi x 0.40 pi = 82.8 x 72 degrees (92 x 80 rays at 0.9 degrees).
 
-Every queued experiment also gets ``RESTRICT``: only ``MODEL`` is trained and only
-BaseGain and ``MODEL`` explore, so an experiment costs one model and two strategies;
+Every queued experiment also gets ``restrict()``: only ``MODEL`` is trained, no on-policy
+round runs (``onpolicy.rounds = {}``: the paper's design is judged on the paper's
+recipe) and only BaseGain and ``MODEL`` explore, so an experiment costs one model and
+two strategies;
 the default run (the baseline the experiments derive from) keeps the full grid,
 including the OracleDepth, OracleDepth2, OracleDepth3, BaseGain and BaseGainRec runs
 that the report quotes beside the experiments.
@@ -54,9 +56,11 @@ ABLATIONS: dict[str, tuple[str, dict[str, str]]] = {
 
 
 def restrict(model: str = MODEL) -> dict[str, str]:
-    """The overrides every queued experiment gets: train ``model`` only, explore with
-    BaseGain and ``model`` only."""
-    return {"train.models": f"[{model}]", "explore.strategies": f"[BaseGain,{model}]"}
+    """The overrides every queued experiment gets: train ``model`` only, run no on-policy
+    round (its stages would rerun on new samples, and no restricted experiment explores
+    with their model), explore with BaseGain and ``model`` only."""
+    return {"train.models": f"[{model}]", "onpolicy.rounds": "{}",
+            "explore.strategies": f"[BaseGain,{model}]"}
 
 
 def queue_command(name: str, model: str = MODEL, extra: dict[str, str] | None = None

@@ -9,8 +9,9 @@ experiments reuse its outputs, so no experiment renders a room again):
 
 Calls only DVC: for each ablation of ``nbv.ablations.ABLATIONS`` (one-step field of
 view; labels with K = 1 and 3; halves instead of triangles) ``dvc exp run --queue -n
-NAME -S ...`` with the restriction ``nbv.ablations.restrict`` (train CNN5D only; explore
-with BaseGain and CNN5D only), then ``dvc queue start -j N`` and waits for the queue.
+NAME -S ...`` with the restriction ``nbv.ablations.restrict`` (train CNN5D only; no
+on-policy round; explore with BaseGain and CNN5D only), then ``dvc queue start -j N``
+and waits for the queue.
 It fails when an experiment fails, or when one ran a ``scenes_*`` or ``render`` stage.
 Then it writes, from ``dvc exp show --json``, into ``--out``: ``table.md`` (the
 comparison table, the default first), ``ablations.png`` (the figure) and

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import yaml
 
+from nbv.ablations import restrict
 from nbv.samplefile import read_samples
 
 from . import tiny_project
@@ -25,12 +26,11 @@ SAMPLES_READERS = sorted(["dataset", "evaluate", "explore", "samples@morse", "sa
                           "train_onpolicy@r1"])
 PARTITION_READERS = sorted(["evaluate", "explore", "train@CNN2D", "train@CNN5D", "onpolicy@r1",
                             "train_onpolicy@r1"])
-# what a retrained CNN5D reruns of the on-policy round (its runs, mix and model)
-ONPOLICY_AFTER_CNN5D = ["onpolicy_start", "onpolicy@r1", "dataset_onpolicy@r1",
-                        "train_onpolicy@r1"]
-# what new samples rerun: every stage that reads them, CNN5D only trained (the recipe)
-AFTER_SAMPLES = sorted(["compare", "dataset", "evaluate", "explore", "samples@morse",
-                        "samples@room_000", "train@CNN5D", *ONPOLICY_AFTER_CNN5D])
+# what new samples rerun under the recipe's restriction (nbv.ablations.restrict): every
+# stage that reads them, CNN5D only trained, no on-policy round (round r0 copies the
+# retrained CNN5D)
+AFTER_SAMPLES = sorted(["compare", "dataset", "evaluate", "explore", "onpolicy_start",
+                        "samples@morse", "samples@room_000", "train@CNN5D"])
 # key: (a non-default value, the stages whose params list the key)
 CHANGES = {
     "samples.map_fov_deg": ([82.8, 72.0], SAMPLES_READERS),
@@ -129,11 +129,9 @@ def test_recipe_reruns_exactly_the_readers_never_render(recipe):
     _, runs, _ = recipe
     ran = {n: r["ran"] for n, r in runs["experiments"].items()}
     assert ran["fov-one-step"] == AFTER_SAMPLES
-    # the partition reruns its readers and what the retrained CNN5D feeds; the mixed
-    # dataset only when the CNN5D's runs reached other states (DVC skips a stage whose
-    # deps hash as before: on the tiny rooms they may not)
-    halves = sorted(["compare", "evaluate", "explore", "train@CNN5D", *ONPOLICY_AFTER_CNN5D])
-    assert ran["partition-halves"] in (halves, [s for s in halves if s != "dataset_onpolicy@r1"])
+    # the partition reruns its readers and round r0's copy of the retrained CNN5D
+    assert ran["partition-halves"] == sorted(["compare", "evaluate", "explore",
+                                              "onpolicy_start", "train@CNN5D"])
     assert set(ran) == {"fov-one-step", "partition-halves"}
     assert all(r["seconds"] > 0 for r in runs["experiments"].values()) and runs["queue_s"] > 0
 
@@ -199,7 +197,7 @@ def test_exp_run_set_param_is_listed_with_its_metrics(tiny, recipe):
     base_counts = json.loads((tiny / "metrics" / "dataset.json").read_text())["gathered"]
     out = run(["dvc", "exp", "run", "-n", "step-size", "-S", "samples.lookahead=3",
                "-S", "samples.map_step_deg=1.8", "-S", "samples.input_size=32",
-               "-S", "train.models=[CNN5D]", "-S", "explore.strategies=[BaseGain,CNN5D]"],
+               *[a for k, v in restrict().items() for a in ("-S", f"{k}={v}")]],
               tiny).stdout
     assert sorted(RAN.findall(out)) == AFTER_SAMPLES
     after, attrs = read_samples(path, ["label", "utility_map", "utility", "depth"])
