@@ -153,7 +153,8 @@ explore:                     # the exploration benchmark (docs/exploration.md)
 onpolicy:                    # training states from the policies' own runs (DAgger; README)
   rooms: null                # null = dataset.train_rooms; never an exploration or unseen room
   rounds: {r1: r0}           # unrolled rounds (DVC foreach), each naming the round before it
-                             # (r0 = the paper-recipe models); add r2: r1 for a second round
+                             # (r0 = the paper-recipe models); add r2: r1 for a second round;
+                             # {} = no round
   first_policies: [OracleDepth2, CNN5D]  # round 1: the expert's runs and the paper-recipe CNN5D's
   model: CNN5D               # trained on each round's mix -> models_onpolicy/<round>/CNN5D,
                              # the policy of the next round

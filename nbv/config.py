@@ -311,7 +311,8 @@ class Onpolicy:
     an exploration room (``explore.rooms``) or an unseen room of ``evaluate``."""
     rounds: dict[str, str]
     """The unrolled rounds, in order, each naming the round before it (``r0`` for the
-    first): the DVC stages' paths need the name, so it must be the previous entry."""
+    first): the DVC stages' paths need the name, so it must be the previous entry.
+    Empty (``{}``): no on-policy round runs (``nbv.ablations.restrict``)."""
     first_policies: tuple[str, ...]
     """The first round's policies: strategies that need no model (OracleDepth2: the
     expert's trajectories) and/or CNN models of ``train.models`` (``models/<name>``)."""
@@ -332,9 +333,7 @@ class Onpolicy:
     """Worker processes over a room's start views (fork); 1 = in-process."""
 
     def validate(self, key: str) -> None:
-        if not self.rounds:
-            raise ConfigError(f"{key}.rounds: list at least one round")
-        before = ROUND0
+        before = ROUND0  # no rounds ({}): only r0, the paper-recipe models (the ablations)
         for name, prev in self.rounds.items():
             if name == ROUND0 or not name.replace("_", "").replace("-", "").isalnum():
                 raise ConfigError(f"{key}.rounds.{name}: use letters, digits, '_' and '-' "

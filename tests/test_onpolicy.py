@@ -182,7 +182,8 @@ def test_file_roundtrip_and_errors(tmp_path, collected):
     (lambda p: p["onpolicy"].update(rounds={"r1": "r0", "r3": "r2"}),
      "onpolicy.rounds.r3: must name the round before it, 'r1'"),
     (lambda p: p["onpolicy"].update(rounds={"r0": "r0"}), "onpolicy.rounds.r0"),
-    (lambda p: p["onpolicy"].update(rounds={}), "onpolicy.rounds: list at least one"),
+    (lambda p: (p["onpolicy"].update(rounds={}), p["explore"].update(ours=None)),
+     "explore.strategies: 'CNN5D@r1' names no on-policy round"),
     (lambda p: p["onpolicy"].update(share=1.5), "onpolicy.share: must be in [0, 1]"),
     (lambda p: p["onpolicy"].update(starts=0), "onpolicy.starts: must be >= 1"),
     (lambda p: p["onpolicy"].update(colour="red"), "onpolicy.colour: unknown key"),
@@ -208,6 +209,16 @@ def test_defaults_and_policies_per_round(params):
     assert two.policies("r1") == cfg.first_policies and two.policies("r2") == (cfg.model,)
     raw = dataclasses.asdict(cfg)
     assert from_dict(Onpolicy, raw, "onpolicy") == cfg
+
+
+def test_no_rounds_is_allowed(tmp_path):
+    """``onpolicy.rounds: {}`` (the ablations' restriction): no on-policy round, the
+    parameters load when no strategy names a round."""
+    def mutate(p):
+        p["onpolicy"]["rounds"] = {}
+        p["explore"].update(strategies=["BaseGain", "CNN5D"], ours=None)
+    params = load_params(write_params(tmp_path, mutate))
+    assert params.onpolicy.rounds == {} and params.explore.strategies == ("BaseGain", "CNN5D")
 
 
 def test_the_round_refuses_held_out_rooms_itself(tmp_path, params):
