@@ -22,7 +22,7 @@ x 0.25 pi) enlarged by 0.28 pi x 0.30 pi; one step enlarges it by half of that,
 0.46 pi x 0.40 pi = 82.8 x 72 degrees (92 x 80 rays at 0.9 degrees).
 
 Every queued experiment also gets ``restrict()``: only ``MODEL`` is trained, no on-policy
-round runs (``onpolicy.rounds = {}``: the paper's design is judged on the paper's
+round runs (``onpolicy.rounds`` empty: the paper's design is judged on the paper's
 recipe) and only BaseGain and ``MODEL`` explore, so an experiment costs one model and
 two strategies;
 the default run (the baseline the experiments derive from) keeps the full grid,
@@ -55,21 +55,23 @@ ABLATIONS: dict[str, tuple[str, dict[str, str]]] = {
 """name: (what it tests, ``-S`` overrides)."""
 
 
-def restrict(model: str = MODEL) -> dict[str, str]:
-    """The overrides every queued experiment gets: train ``model`` only, run no on-policy
-    round (its stages would rerun on new samples, and no restricted experiment explores
-    with their model), explore with BaseGain and ``model`` only."""
-    return {"train.models": f"[{model}]", "onpolicy.rounds": "{}",
-            "explore.strategies": f"[BaseGain,{model}]"}
+def restrict(model: str = MODEL) -> list[str]:
+    """The ``-S`` overrides every queued experiment gets, in order: train ``model``
+    only, run no on-policy round (its stages would rerun on new samples, and no
+    restricted experiment explores with their model), explore with BaseGain and
+    ``model`` only. ``onpolicy.rounds={}`` alone would merge into the rounds of
+    ``params.yaml`` and keep them (Hydra's override grammar): the key is deleted, then
+    added empty."""
+    return [f"train.models=[{model}]", "~onpolicy.rounds", "+onpolicy.rounds={}",
+            f"explore.strategies=[BaseGain,{model}]"]
 
 
 def queue_command(name: str, model: str = MODEL, extra: dict[str, str] | None = None
                   ) -> list[str]:
     """The ``dvc exp run --queue`` command of ablation ``name``."""
     _, changes = ABLATIONS[name]
-    sets = {**restrict(model), **changes, **(extra or {})}
-    return ["dvc", "exp", "run", "--queue", "-n", name,
-            *[a for k, v in sets.items() for a in ("-S", f"{k}={v}")]]
+    sets = [*restrict(model), *(f"{k}={v}" for k, v in {**changes, **(extra or {})}.items())]
+    return ["dvc", "exp", "run", "--queue", "-n", name, *[a for o in sets for a in ("-S", o)]]
 
 
 # --------------------------------------------------------------------------- #

@@ -197,7 +197,7 @@ def test_exp_run_set_param_is_listed_with_its_metrics(tiny, recipe):
     base_counts = json.loads((tiny / "metrics" / "dataset.json").read_text())["gathered"]
     out = run(["dvc", "exp", "run", "-n", "step-size", "-S", "samples.lookahead=3",
                "-S", "samples.map_step_deg=1.8", "-S", "samples.input_size=32",
-               *[a for k, v in restrict().items() for a in ("-S", f"{k}={v}")]],
+               *[a for o in restrict() for a in ("-S", o)]],
               tiny).stdout
     assert sorted(RAN.findall(out)) == AFTER_SAMPLES
     after, attrs = read_samples(path, ["label", "utility_map", "utility", "depth"])
@@ -214,3 +214,28 @@ def test_exp_run_set_param_is_listed_with_its_metrics(tiny, recipe):
     assert 0 <= m["eval/classification/metrics.json"]["data"]["test"]["CNN5D"]["f1"] <= 1
     assert 0 < m["eval/exploration/metrics.json"]["data"]["strategies"]["CNN5D"]["final_mean"] <= 1
     assert set(exp) >= {"step-size", *RECIPE}
+
+
+def test_restrict_empties_the_rounds_and_keeps_the_rest(tmp_path):
+    """The restriction applied as DVC applies ``-S`` (Hydra's override grammar) to the
+    project's params.yaml: CNN5D only, no on-policy round (``onpolicy.rounds={}`` alone
+    would merge and keep them), BaseGain and CNN5D explore; every other key as it was."""
+    from dvc.utils.hydra import apply_overrides
+
+    from .conftest import ROOT
+
+    path = tmp_path / "params.yaml"
+    path.write_text((ROOT / "params.yaml").read_text())
+    apply_overrides(str(path), restrict())
+    raw, before = (yaml.safe_load(p.read_text()) for p in (path, ROOT / "params.yaml"))
+    assert before["onpolicy"]["rounds"] and raw["onpolicy"]["rounds"] == {}
+    assert raw["train"]["models"] == ["CNN5D"]
+    assert raw["explore"]["strategies"] == ["BaseGain", "CNN5D"]
+    for section in before:
+        want = {k: v for k, v in before[section].items()
+                if (section, k) not in {("onpolicy", "rounds"), ("train", "models"),
+                                        ("explore", "strategies")}} \
+            if isinstance(before[section], dict) else before[section]
+        got = ({k: v for k, v in raw[section].items() if k in want}
+               if isinstance(want, dict) else raw[section])
+        assert got == want, section
