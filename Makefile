@@ -2,6 +2,8 @@
 # make test  : set up .venv and run the test suite
 # make ablations [JOBS=N] : queue the paper's design ablations as DVC experiments on the
 #              reproduced default run, run them N at a time, write eval/ablations/
+# make large : the larger configuration (20 more training rooms, CNN2D and CNN5D trained
+#              until the validation loss stops improving) as one DVC experiment
 PYTHON ?= python3
 JOBS   ?= 1
 VENV   := .venv
@@ -10,7 +12,7 @@ STAMP  := $(VENV)/.installed
 export NUMBA_THREADING_LAYER := omp
 export PATH := $(CURDIR)/$(BIN):$(PATH)
 
-.PHONY: repro test lint venv system-deps bench ablations clean-venv
+.PHONY: repro test lint venv system-deps bench ablations large clean-venv
 
 repro: venv
 	dvc repro
@@ -21,6 +23,9 @@ test: venv
 
 ablations: venv
 	$(BIN)/python scripts/ablations.py --jobs $(JOBS)
+
+large: venv
+	$(BIN)/python scripts/large.py
 
 lint: venv
 	$(BIN)/ruff check --no-cache .

@@ -244,6 +244,7 @@ stages:
         - train.lr_schedule
         - train.patience
         - train.select
+        - train.optimizer
         - samples.map_fov_deg
         - samples.map_step_deg
         - samples.lookahead
@@ -435,6 +436,7 @@ stages:
         - train.lr_schedule
         - train.patience
         - train.select
+        - train.optimizer
         - samples.map_fov_deg
         - samples.map_step_deg
         - samples.lookahead

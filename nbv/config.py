@@ -7,6 +7,7 @@ explore and on-policy stages and ``Params``, the whole file with its cross-secti
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -132,6 +133,9 @@ class Train:
     every epoch)."""
     select: Literal["val_acc", "val_loss"]
     """The epoch kept: the best validation accuracy (the paper) or the lowest loss."""
+    optimizer: Literal["sgd", "adam"]
+    """``sgd`` (the paper: ``lr`` with ``momentum``) or ``adam`` (``lr``, torch's
+    default betas; ``momentum`` unused)."""
 
     def validate(self, key: str) -> None:
         if not self.models:
@@ -237,9 +241,10 @@ class Explore:
     """Two final coverages within this margin count as "close" in the findings."""
     approach_ratio: float
     """A final coverage at least this share of OracleDepth2's "approaches" it (findings)."""
-    jobs: int
-    """Worker processes over (room, start) runs (fork); 1 = in-process. Results do not
-    depend on it; decision timings are only comparable at 1."""
+    jobs: int | Literal["auto"]
+    """Worker processes over (room, start) runs (fork); 1 = in-process; ``auto`` = one
+    per core (``workers``). Results do not depend on it; decision timings are comparable
+    between runs of the same worker count on the same machine."""
     revisits: Literal["allow", "avoid"]
     """The revisit rule, applied to every strategy alike: ``allow`` = take the
     best-scored existing move (the paper's protocol); ``avoid`` = the best-scored
@@ -249,6 +254,11 @@ class Explore:
     """The model the ``quality`` metrics compare with the paper-recipe CNN5D (a model
     of ``strategies``); null = the learned model other than CNN5D with the highest
     mean final coverage in this run (chosen on the same runs it is then compared on)."""
+
+    @property
+    def workers(self) -> int:
+        """``jobs`` as a count: ``auto`` is the machine's cores (``os.cpu_count``)."""
+        return (os.cpu_count() or 1) if self.jobs == "auto" else self.jobs
 
     def validate(self, key: str) -> None:
         if not self.rooms:
@@ -273,7 +283,8 @@ class Explore:
             if name not in known:
                 raise ConfigError(f"{key}.strategies: unknown strategy {name!r} (known: "
                                   f"{', '.join(known)}, or <CNN model>@<on-policy round>)")
-        for name in ("steps", "count_pixel_stride", "combgain_ray_stride", "jobs"):
+        for name in ("steps", "count_pixel_stride", "combgain_ray_stride",
+                     *(("jobs",) if self.jobs != "auto" else ())):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{key}.{name}: must be >= 1, got {getattr(self, name)}")
         if not 0 <= self.early_step <= self.steps:
@@ -329,8 +340,14 @@ class Onpolicy:
     revisits: Literal["allow", "avoid"]
     """The revisit rule of the runs (``nbv.explore``; ``explore.revisits`` is the
     benchmark's own, so that measuring the benchmark both ways retrains nothing)."""
-    jobs: int
-    """Worker processes over a room's start views (fork); 1 = in-process."""
+    jobs: int | Literal["auto"]
+    """Worker processes over a room's start views (fork); 1 = in-process; ``auto`` = one
+    per core (``workers``). The samples do not depend on it."""
+
+    @property
+    def workers(self) -> int:
+        """``jobs`` as a count: ``auto`` is the machine's cores (``os.cpu_count``)."""
+        return (os.cpu_count() or 1) if self.jobs == "auto" else self.jobs
 
     def validate(self, key: str) -> None:
         before = ROUND0  # no rounds ({}): only r0, the paper-recipe models (the ablations)
@@ -355,7 +372,7 @@ class Onpolicy:
         if self.model not in CNN_MODELS:
             raise ConfigError(f"{key}.model: expected a CNN model ({', '.join(CNN_MODELS)}), "
                               f"got {self.model!r}")
-        for name in ("starts", "steps", "jobs"):
+        for name in ("starts", "steps", *(("jobs",) if self.jobs != "auto" else ())):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{key}.{name}: must be >= 1, got {getattr(self, name)}")
         if not 0 <= self.share <= 1:

@@ -260,11 +260,11 @@ def collect_round(round_name: str, previous_dir: str | Path, models_dir: str | P
                           "steps": cfg.steps, "revisits": cfg.revisits, "rooms": {}}
     for room_name in rooms:
         room = load_room(room_name, Path(scenes_dir) / room_name, Path(renders_dir) / room_name,
-                         Path(samples_dir) / room_name, base, params.samples, cfg.jobs,
+                         Path(samples_dir) / room_name, base, params.samples, cfg.workers,
                          progress=progress)
         starts = round_starts(room.n_views, cfg.starts, base.seed, room_name, round_name)
         arrays, s = collect_room(room, strategies, labels, starts, cfg.steps, base.seed,
-                                 params.samples.tie_break, cfg.jobs, progress, cfg.revisits,
+                                 params.samples.tie_break, cfg.workers, progress, cfg.revisits,
                                  params.samples.lookahead)
         rel = f"{round_name}/{room_name}/{ONPOLICY_FILE}"
         write_onpolicy(out_dir / rel, arrays, {

@@ -64,7 +64,8 @@ TIMING_KEYS = ("seconds", "train_samples_per_s")  # returned by train_model, nev
 
 
 SOFT_KEYS = ("target", "soft_temperature")  # recorded in a checkpoint only for soft targets
-RECIPE_DEFAULTS = {"seed": 0, "lr_schedule": "constant", "patience": None, "select": "val_acc"}
+RECIPE_DEFAULTS = {"seed": 0, "lr_schedule": "constant", "patience": None, "select": "val_acc",
+                   "optimizer": "sgd"}
 """The recipe keys a checkpoint records only where they differ from these (the versions
 before they existed trained this way, and their checkpoints stay byte for byte)."""
 
@@ -124,6 +125,14 @@ def train_record(cfg: TrainConfig) -> dict:
         if record.get(k, default) == default:
             record.pop(k, None)
     return record
+
+
+def make_optimizer(net: torch.nn.Module, cfg: TrainConfig) -> torch.optim.Optimizer:
+    """``train.optimizer``: SGD with ``lr`` and ``momentum`` (the paper) or Adam with
+    ``lr`` and torch's default betas (0.9, 0.999)."""
+    if cfg.optimizer == "adam":
+        return torch.optim.Adam(net.parameters(), lr=cfg.lr)
+    return torch.optim.SGD(net.parameters(), lr=cfg.lr, momentum=cfg.momentum)
 
 
 def cosine_lr(lr: float, step: int, total: int) -> float:
@@ -253,7 +262,7 @@ def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainCon
             net = model.head
         else:
             net = model.to(memory_format=torch.channels_last)
-        optimizer = torch.optim.SGD(net.parameters(), lr=cfg.lr, momentum=cfg.momentum)
+        optimizer = make_optimizer(net, cfg)
         history: list[dict] = []
         best: dict | None = None
         t_train = 0.0

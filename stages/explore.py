@@ -32,7 +32,7 @@ def main(argv=None) -> None:
                                               "(<round>/<model>/: strategies <model>@<round>)",
                               out="output folder of the exploration benchmark")
     base, cfg = params.base, params.explore
-    scheduler = DaskScheduler.from_config(params.cluster)  # None: this machine, cfg.jobs
+    scheduler = DaskScheduler.from_config(params.cluster)  # None: this machine, cfg.workers
     import torch
 
     from nbv.checkpoint import CheckpointError
@@ -55,9 +55,9 @@ def main(argv=None) -> None:
         episodes, traj = [], None
         for i, name in enumerate(cfg.rooms):
             room = load_room(name, Path(args.scenes) / name, Path(args.renders) / name,
-                             Path(args.samples) / name, base, params.samples, cfg.jobs,
+                             Path(args.samples) / name, base, params.samples, cfg.workers,
                              progress=True, scheduler=scheduler)
-            eps = run_room(room, strategies, cfg.starts, cfg.steps, base.seed, cfg.jobs,
+            eps = run_room(room, strategies, cfg.starts, cfg.steps, base.seed, cfg.workers,
                            progress=True, revisits=cfg.revisits, scheduler=scheduler)
             episodes += eps
             if i == 0:
@@ -68,7 +68,7 @@ def main(argv=None) -> None:
                "runs_per_strategy": len(cfg.rooms) * len(cfg.starts), "seed": base.seed,
                "revisits": cfg.revisits, "tie_break": params.samples.tie_break,
                "timing_note": "One torch thread, numba kernels single-threaded, " + (
-                   f"{cfg.jobs} worker process(es)." if scheduler is None
+                   f"{cfg.workers} worker process(es)." if scheduler is None
                    else "on a Dask cluster (cluster.scheduler).")}
     with atomic_dir(args.out) as tmp:
         write_report(tmp, episodes, summaries, skipped, cfg, context, traj)

@@ -105,3 +105,51 @@ def test_samples_jobs_auto_is_one_worker_per_core(tmp_path):
     (tmp_path / "p.yaml").write_text(yaml.safe_dump(raw))
     with pytest.raises(ConfigError, match="samples.jobs: must be >= 1"):
         load_data_params(tmp_path / "p.yaml")
+
+
+@pytest.mark.parametrize("section", ["explore", "onpolicy"])
+def test_explore_and_onpolicy_jobs_auto_is_one_worker_per_core(tmp_path, section):
+    """``explore.jobs`` and ``onpolicy.jobs`` take ``auto`` (the machine's cores) or a
+    count of at least 1; anything else is refused, naming the key."""
+    import os
+
+    import yaml
+
+    raw = yaml.safe_load((ROOT / "params.yaml").read_text())
+    path = tmp_path / "p.yaml"
+    for value, want in (("auto", os.cpu_count() or 1), (3, 3)):
+        raw[section]["jobs"] = value
+        path.write_text(yaml.safe_dump(raw))
+        assert getattr(load_params(path), section).workers == want
+    for value, message in (("many", f"{section}.jobs"), (0, f"{section}.jobs: must be >= 1")):
+        raw[section]["jobs"] = value
+        path.write_text(yaml.safe_dump(raw))
+        with pytest.raises(ConfigError, match=message):
+            load_params(path)
+
+
+def test_large_configuration_loads_and_keeps_the_held_out_rooms(capsys):
+    """``scripts/large.py --dry``: its overrides, applied as DVC applies ``-S``, give
+    parameters that load; 20 new training rooms with their own seeds, the exploration
+    rooms still held out, no on-policy round."""
+    import importlib.util
+    import json
+
+    import yaml
+
+    spec = importlib.util.spec_from_file_location("large", ROOT / "scripts" / "large.py")
+    large = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(large)
+    large.main(["--dry"])
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    raw = yaml.safe_load((ROOT / "params.yaml").read_text())
+    new = [o for o in out["overrides"] if o.startswith("+scenes.procedural_rooms.")]
+    assert len(new) == 20 and out["wall_s"] is None
+    seeds = {int(o.split("seed:")[1].split(",")[0]) for o in new}
+    used = {r["seed"] for r in raw["scenes"]["procedural_rooms"].values()}
+    assert len(seeds) == 20 and not seeds & used
+    train = next(o for o in out["overrides"] if o.startswith("dataset.train_rooms="))
+    assert not set(train.split("=")[1].strip("[]").split(",")) & set(raw["explore"]["rooms"])
+    assert "+onpolicy.rounds={}" in out["overrides"]
+    with pytest.raises(SystemExit, match="already has rooms"):
+        large.overrides({**raw, "rooms": [*raw["rooms"], "room_100"]}, 3)

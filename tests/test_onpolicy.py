@@ -62,6 +62,18 @@ def collected(fx, models_dir, params):
                 starts=starts)
 
 
+def test_workers_give_the_same_samples(fx, collected):
+    """onpolicy.jobs (auto: one worker per core) spreads the starts over forked workers;
+    the arrays and the summary are those of one process."""
+    c = collected
+    two, summary = collect_room(fx["room"], c["strategies"], c["labels"], c["starts"], STEPS,
+                                SEED, "first", jobs=2)
+    assert set(two) == set(c["arrays"])
+    for k, v in c["arrays"].items():
+        np.testing.assert_array_equal(two[k], v, err_msg=k)
+    assert summary == c["summary"]
+
+
 def test_mask_packing():
     assert mask_bytes(642) == 81 and mask_bytes(42) == 6 and mask_bytes(8) == 1
     views = [0, 7, 8, 300, 641]

@@ -34,7 +34,8 @@ TRAIN = dict(models=["CNNDepth", "CNN2D", "MLP2D"], epochs=3, batch_size=16,
              batch_size_per_model={}, lr=1e-3, momentum=0.9, device="cpu", num_threads=1,
              max_train_samples=None, max_val_samples=None, mlp_weights_path=None,
              mlp_input_size=64, partition="triangles", target="hard", soft_temperature=0.25,
-             seed=0, lr_schedule="constant", patience=None, select="val_acc")
+             seed=0, lr_schedule="constant", patience=None, select="val_acc",
+             optimizer="sgd")
 
 
 def config(**changes) -> TrainConfig:
@@ -164,13 +165,41 @@ def test_cosine_schedule_decays_to_zero(tmp_path, monkeypatch):
 
 
 def test_default_recipe_keys_leave_the_checkpoint_as_before(learned):
-    """At their defaults train.seed, lr_schedule, patience and select are not recorded:
-    checkpoints and metrics.json are the files of the versions before they existed."""
+    """At their defaults train.seed, lr_schedule, patience, select and optimizer are not
+    recorded: checkpoints and metrics.json are the files of the versions before they
+    existed."""
     ckpt = load_checkpoint(learned[0] / "model.pt")
-    keys = {"seed", "lr_schedule", "patience", "select"}
+    keys = {"seed", "lr_schedule", "patience", "select", "optimizer"}
     assert not keys & set(ckpt.train_config)
     metrics = json.loads((learned[0] / "metrics.json").read_text())
-    assert not {"train_seed", "lr_schedule", "patience", "select", "epochs_run"} & set(metrics)
+    assert not {"train_seed", "lr_schedule", "patience", "select", "optimizer",
+                "epochs_run"} & set(metrics)
+
+
+def test_adam_optimizer_is_used_and_recorded(tmp_path, monkeypatch):
+    """train.optimizer: adam steps with torch's Adam at ``lr`` (momentum unused), gives
+    other weights than SGD from the same seed, and the checkpoint and metrics.json say
+    so."""
+    import nbv.train as nt
+    made = []
+    real_adam = torch.optim.Adam
+
+    def spy(params, lr):
+        made.append(lr)
+        return real_adam(params, lr=lr)
+
+    monkeypatch.setattr(nt.torch.optim, "Adam", spy)
+    data = quadrant_data(32, 1, 2)
+    train_model("CNNDepth", data, data, config(optimizer="adam", epochs=1), tmp_path / "a",
+                seed=1, progress=False)
+    train_model("CNNDepth", data, data, config(epochs=1), tmp_path / "s", seed=1,
+                progress=False)
+    assert made == [1e-3]
+    adam, sgd = (load_checkpoint(tmp_path / k / "model.pt") for k in ("a", "s"))
+    assert adam.train_config["optimizer"] == "adam" and "optimizer" not in sgd.train_config
+    assert any(not torch.equal(a, b) for a, b in zip(adam.state_dict.values(),
+                                                       sgd.state_dict.values()))
+    assert json.loads((tmp_path / "a" / "metrics.json").read_text())["optimizer"] == "adam"
 
 
 def _state(out):
@@ -352,6 +381,7 @@ def test_unknown_model_and_bad_labels(tmp_path):
     ({"seed": -1}, "train.seed: must be >= 0"),
     ({"patience": 0}, "train.patience: must be null or >= 1"),
     ({"lr_schedule": "step"}, "train.lr_schedule: expected one of"),
+    ({"optimizer": "rmsprop"}, "train.optimizer: expected one of"),
     ({"select": "f1"}, "train.select: expected one of"),
     ({"colour": "red"}, "train.colour: unknown key"),
 ])
