@@ -269,7 +269,11 @@ def test_ablation_report_from_exp_show(tmp_path):
     assert figure(rep, tmp_path / "a.png").read_bytes()[:4] == b"\x89PNG"
     cmd = queue_command("lookahead-3")
     assert cmd[:6] == ["dvc", "exp", "run", "--queue", "-n", "lookahead-3"]
-    assert {"train.models=[CNN5D]", "explore.strategies=[BaseGain,CNN5D]",
-            "samples.lookahead=3"} == set(cmd[7::2])
+    sets = cmd[7::2]
+    assert set(cmd[6::2]) == {"-S"} and {"train.models=[CNN5D]", "~onpolicy.rounds",
+                                         "+onpolicy.rounds={}",
+                                         "explore.strategies=[BaseGain,CNN5D]",
+                                         "samples.lookahead=3"} == set(sets)
+    assert sets.index("~onpolicy.rounds") + 1 == sets.index("+onpolicy.rounds={}")
     with pytest.raises(ValueError, match="no default run"):
         report([{"rev": "workspace", "data": {}}])
