@@ -21,6 +21,7 @@ Writes ``--out``/``recipe.md`` and ``recipe.json`` and ends with that JSON on on
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import os
 import tempfile
@@ -33,10 +34,11 @@ from _stage import ROOT, stage  # bench/, the script's folder
 RECIPES = [
     "default",
     "adam-2ep:optimizer=adam,epochs=2",
-    "adam-2ep-cos:optimizer=adam,epochs=2,lr_schedule=cosine",
-    "adam-1ep-12k:optimizer=adam,epochs=1,max_train_samples=12000",
-    "adam-2ep-soft:optimizer=adam,epochs=2,target=soft",
+    "sgd-lr0.01-2ep:lr=0.01,epochs=2",
+    "sgd-lr0.005-2ep-cos:lr=0.005,epochs=2,lr_schedule=cosine",
+    "adam-lr1e-4-2ep:optimizer=adam,lr=0.0001,epochs=2",
 ]
+"""The recipes of the README's table ("The training recipe, measured")."""
 
 
 def parse_recipe(text: str) -> tuple[str, dict]:
@@ -69,7 +71,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="nbv-recipe-") as tmp:
         tmp = Path(tmp)
         for name, changes in recipes:
-            p_raw = yaml.safe_load((ROOT / "params.yaml").read_text())
+            p_raw = copy.deepcopy(raw)
             p_raw["train"].update(changes, models=list(args.models))
             p_raw["explore"]["strategies"] = ["BaseGain", *args.models]
             params = tmp / f"params_{name}.yaml"

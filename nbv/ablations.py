@@ -55,15 +55,18 @@ ABLATIONS: dict[str, tuple[str, dict[str, str]]] = {
 """name: (what it tests, ``-S`` overrides)."""
 
 
+NO_ROUNDS = ["~onpolicy.rounds", "+onpolicy.rounds={}"]
+"""The ``-S`` overrides that leave no on-policy round: ``onpolicy.rounds={}`` alone would
+merge into the rounds of ``params.yaml`` and keep them (Hydra's override grammar), so
+the key is deleted, then added empty."""
+
+
 def restrict(model: str = MODEL) -> list[str]:
     """The ``-S`` overrides every queued experiment gets, in order: train ``model``
     only, run no on-policy round (its stages would rerun on new samples, and no
     restricted experiment explores with their model), explore with BaseGain and
-    ``model`` only. ``onpolicy.rounds={}`` alone would merge into the rounds of
-    ``params.yaml`` and keep them (Hydra's override grammar): the key is deleted, then
-    added empty."""
-    return [f"train.models=[{model}]", "~onpolicy.rounds", "+onpolicy.rounds={}",
-            f"explore.strategies=[BaseGain,{model}]"]
+    ``model`` only (``NO_ROUNDS``)."""
+    return [f"train.models=[{model}]", *NO_ROUNDS, f"explore.strategies=[BaseGain,{model}]"]
 
 
 def queue_command(name: str, model: str = MODEL, extra: dict[str, str] | None = None

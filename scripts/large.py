@@ -36,6 +36,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from nbv.ablations import NO_ROUNDS  # noqa: E402
 from nbv.config import load_params  # noqa: E402
 
 BIN = os.path.dirname(sys.executable)  # the venv's dvc runs the stages, as in make
@@ -72,7 +73,7 @@ def overrides(raw: dict, n_rooms: int) -> list[str]:
     out = [f"rooms=[{','.join(rooms)}]", f"dataset.train_rooms=[{','.join(train)}]",
            *(f"+scenes.procedural_rooms.{r}={{seed:{FIRST_SEED + k},shape:auto}}"
              for k, r in enumerate(new)),
-           "~onpolicy.rounds", "+onpolicy.rounds={}"]
+           *NO_ROUNDS]
     return out + [f"{k}={v}" for k, v in RECIPE.items()]
 
 
