@@ -48,18 +48,24 @@ FIRST_SEED = 100
 
 RECIPE = {
     "train.models": "[CNN2D,CNN5D]",
-    "train.epochs": "30",
+    "train.epochs": "10",
     "train.patience": "2",
     "train.select": "val_loss",
-    "train.max_train_samples": "30000",
+    "train.max_train_samples": "24000",
     "train.max_val_samples": "6000",
     "dataset.split_by": "room",
+    "dataset.cap_per_class": "25000",
     "explore.strategies": "[Random,BaseGain,OracleDepth2,CNN2D,CNN5D]",
 }
 """What the larger configuration changes besides the rooms: the two models of the
-targets, early stopping on the validation loss (kept epoch: the lowest loss), 30,000
-training samples an epoch, whole rooms per split, and the strategies the targets
-compare. No on-policy round (it would run in every training room)."""
+targets, the paper's SGD until the validation loss stops improving (2 epochs without a
+lower one; kept epoch: the lowest loss; at most 10 epochs, about 30 min a model here), a
+seeded 24,000-sample training subset (4x the default's) drawn from every training room,
+whole rooms per split, at most 25,000 samples per class in the dataset (about 100,000:
+all of 23 rooms would be about 450,000, some 14 GB in memory for a model's two
+channels, and a dataset stage of many minutes for samples training never reads), and
+the strategies the targets compare. No on-policy round (it would run in every
+training room)."""
 
 
 def overrides(raw: dict, n_rooms: int) -> list[str]:
