@@ -18,11 +18,23 @@ difference A - B over the same room and start, per seed its mean and standard er
 and over the seeds the mean and how many seeds agree in sign and lie beyond twice their
 paired standard error ("survives": all of them do).
 
+``--onpolicy`` also runs, per seed, the first on-policy round as the pipeline does
+(``onpolicy_start``, ``onpolicy --round r1``, ``dataset_onpolicy``, ``train_onpolicy``:
+the expert's and that seed's ``onpolicy.model`` runs in the training rooms, the mix,
+the model trained on it at the same seed; replicate 0 with ``--reuse-0`` reuses the
+pipeline's ``models_onpolicy/``) and explores ``<onpolicy.model>@r1`` beside the models.
+``--variant NAME:KEY=VALUE[,KEY=VALUE...]`` (repeatable; e.g. ``soft:train.target=soft``)
+trains ``--variant-models`` with those ``train`` keys per seed of ``--variant-seeds`` and
+explores them under ``--variant-rules`` as the strategies ``<model>[NAME]``. A pair of
+two seeded strategies is paired over the seeds both have; a baseline with each seed.
+
 Writes ``--out``/``seeds.md`` and ``--out``/``seeds.json`` and ends with that JSON on
 one line.
 
     .venv/bin/python bench/seeds.py [--models CNN2D CNN5D] [--seeds 0 1 2] [--reuse-0]
         [--revisits allow avoid] [--baselines OracleDepth2 BaseGain] [--jobs 2]
+        [--onpolicy] [--variant soft:train.target=soft] [--variant-models CNN5D]
+        [--variant-seeds 0 1 2] [--variant-rules allow] [--pairs A-B ...]
         [--out eval/seeds]
 """
 
@@ -48,6 +60,41 @@ def write_params(path: Path, **sections) -> Path:
         raw[section][key] = value
     path.write_text(yaml.safe_dump(raw, sort_keys=False))
     return path
+
+
+def parse_variant(text: str) -> tuple[str, dict[str, object]]:
+    """``NAME:train.KEY=VALUE[,train.KEY=VALUE...]`` -> (NAME, {"train__KEY": value}),
+    values read as YAML (``soft``, ``0.5``, ``null``)."""
+    name, sep, sets = text.partition(":")
+    if not sep or not name or not sets:
+        raise SystemExit(f"--variant {text!r}: expected NAME:train.KEY=VALUE[,...]")
+    out: dict[str, object] = {}
+    for item in sets.split(","):
+        key, eq, value = item.partition("=")
+        section, dot, field = key.strip().partition(".")
+        if not eq or not dot or section != "train":
+            raise SystemExit(f"--variant {text!r}: {item!r} is not train.KEY=VALUE")
+        out[f"train__{field}"] = yaml.safe_load(value)
+    return name, out
+
+
+def onpolicy_round(p: Path, models_dir: Path, models_out: Path, work: Path,
+                   data: dict[str, str]) -> float:
+    """The pipeline's first on-policy round from the models of ``models_dir`` with the
+    parameters ``p``: ``models_out``/r0 (the copied first policies) and ``models_out``/r1
+    (the model trained on the mix); the stages' wall time in seconds."""
+    seconds = stage("onpolicy_start", "--params", str(p), "--models", str(models_dir),
+                    "--out-models", str(models_out / "r0"), "--out", str(work / "r0"))
+    seconds += stage("onpolicy", "--params", str(p), "--round", "r1", "--previous",
+                     str(work / "r0"), "--models", str(models_out / "r0"), "--scenes",
+                     data["scenes"], "--renders", data["renders"], "--samples",
+                     data["samples"], "--out", str(work / "r1"))
+    seconds += stage("dataset_onpolicy", "--params", str(p), "--samples", data["samples"],
+                     "--onpolicy", str(work / "r1"), "--out", str(work / "dataset"),
+                     "--manifest", str(work / "dataset.json"))
+    seconds += stage("train_onpolicy", "--params", str(p), "--round", "r1", "--dataset",
+                     str(work / "dataset"), "--out", str(models_out / "r1"))
+    return seconds
 
 
 def runs_of(coverage_csv: Path) -> dict[str, dict[tuple[str, int], tuple[float, float]]]:
@@ -77,25 +124,62 @@ def main() -> None:
     ap.add_argument("--baselines", nargs="*", default=["OracleDepth2", "BaseGain"])
     ap.add_argument("--pairs", nargs="*", default=None, help="A-B pairs (default: each "
                     "model and baseline against the first model)")
-    ap.add_argument("--jobs", type=int, default=2, help="explore.jobs")
+    ap.add_argument("--jobs", type=int, default=2, help="explore.jobs and onpolicy.jobs")
+    ap.add_argument("--onpolicy", action="store_true",
+                    help="also the first on-policy round per seed, explored as <model>@r1")
+    ap.add_argument("--variant", action="append", default=[],
+                    metavar="NAME:train.KEY=VALUE[,...]",
+                    help="a training variant, explored as <model>[NAME] (repeatable)")
+    ap.add_argument("--variant-models", nargs="+", default=["CNN5D"])
+    ap.add_argument("--variant-seeds", nargs="+", type=int, default=None,
+                    help="the seeds the variants train (default: --seeds)")
+    ap.add_argument("--variant-rules", nargs="+", default=None, choices=["allow", "avoid"],
+                    help="the revisit rules the variants explore under (default: --revisits)")
     ap.add_argument("--out", type=Path, default=ROOT / "eval" / "seeds")
     args = ap.parse_args()
+    variants = [parse_variant(v) for v in args.variant]
+    unknown = set(args.variant_models) - set(args.models)
+    if unknown:
+        raise SystemExit(f"--variant-models: {sorted(unknown)} not in --models")
     raw = yaml.safe_load((ROOT / "params.yaml").read_text())
     if raw["train"]["seed"] != 0:
         raise SystemExit("params.yaml: train.seed must be 0 here (the replicates are "
                          "--seeds)")
     t_start, load0 = time.perf_counter(), os.getloadavg()[0]
-    seconds: dict[str, float] = {"train": 0.0, "explore": 0.0}
+    seconds: dict[str, float] = {"train": 0.0, "onpolicy": 0.0, "explore": 0.0}
+    op_model = raw["onpolicy"]["model"]
+    if args.onpolicy and op_model not in args.models:
+        raise SystemExit(f"--onpolicy: onpolicy.model {op_model} is not in --models")
+    learned = [*args.models, *([f"{op_model}@r1"] if args.onpolicy else [])]
     runs: dict[str, dict[str, dict[int, dict]]] = {r: {} for r in args.revisits}
     data = {k: str(ROOT / "data" / k) for k in ("dataset", "scenes", "renders", "samples")}
+    def explore(out: Path, k: int, rule: str, strategies: list[str], models_dir: Path,
+                op_dir: Path, label: str | None = None) -> None:
+        """The explore stage for ``strategies`` of seed ``k`` under ``rule``; its runs into
+        ``runs`` (a variant's strategies renamed ``<model>[label]``)."""
+        pe = write_params(out.with_suffix(".yaml"), train__seed=k,
+                          train__models=list(args.models), onpolicy__rounds={"r1": "r0"},
+                          onpolicy__first_policies=["OracleDepth2"],
+                          explore__strategies=strategies, explore__revisits=rule,
+                          explore__jobs=args.jobs, explore__ours=None)
+        seconds["explore"] += stage(
+            "explore", "--params", str(pe), "--scenes", data["scenes"], "--renders",
+            data["renders"], "--samples", data["samples"], "--models", str(models_dir),
+            "--models-onpolicy", str(op_dir), "--out", str(out))
+        for s, r in runs_of(out / "coverage.csv").items():
+            runs[rule].setdefault(s if label is None else f"{s}[{label}]", {})[k] = r
+        print(f"seed {k}: explore {'[' + label + '] ' if label else ''}under revisits {rule} "
+              f"done ({seconds['explore']:.0f} s of exploring so far)", flush=True)
+
     with tempfile.TemporaryDirectory(prefix="nbv-seeds-") as tmp:
         tmp = Path(tmp)
         (tmp / "none").mkdir()
         for k in args.seeds:
             models_dir = ROOT / "models" if (k == 0 and args.reuse_0) else tmp / f"models_{k}"
-            p = write_params(tmp / f"params_{k}.yaml", train__seed=k,
-                             train__models=list(args.models),
-                             onpolicy__first_policies=["OracleDepth2"])
+            first = {} if args.onpolicy else {"onpolicy__first_policies": ["OracleDepth2"]}
+            common = dict(train__seed=k, train__models=list(args.models),
+                          onpolicy__rounds={"r1": "r0"}, onpolicy__jobs=args.jobs, **first)
+            p = write_params(tmp / f"params_{k}.yaml", **common)
             if models_dir != ROOT / "models":
                 for m in args.models:
                     seconds["train"] += stage("train", "--params", str(p), "--model", m,
@@ -103,31 +187,40 @@ def main() -> None:
                                               str(models_dir / m))
                     print(f"seed {k}: {m} trained ({seconds['train']:.0f} s of training so "
                           "far)", flush=True)
+            op_dir = tmp / "none"
+            if args.onpolicy:
+                if k == 0 and args.reuse_0:
+                    op_dir = ROOT / "models_onpolicy"
+                else:
+                    op_dir = tmp / f"models_onpolicy_{k}"
+                    seconds["onpolicy"] += onpolicy_round(p, models_dir, op_dir,
+                                                          tmp / f"onpolicy_{k}", data)
+                    print(f"seed {k}: on-policy round r1 done ({seconds['onpolicy']:.0f} s "
+                          "of on-policy rounds so far)", flush=True)
             for rule in args.revisits:
-                strategies = list(args.models) + (list(args.baselines) if k == args.seeds[0]
-                                                  else [])
-                pe = write_params(tmp / f"params_{k}_{rule}.yaml", train__seed=k,
-                                  train__models=list(args.models),
-                                  onpolicy__first_policies=["OracleDepth2"],
-                                  explore__strategies=strategies, explore__revisits=rule,
-                                  explore__jobs=args.jobs, explore__ours=None)
-                out = tmp / f"explore_{k}_{rule}"
-                seconds["explore"] += stage(
-                    "explore", "--params", str(pe), "--scenes", data["scenes"], "--renders",
-                    data["renders"], "--samples", data["samples"], "--models", str(models_dir),
-                    "--models-onpolicy", str(tmp / "none"), "--out", str(out))
-                for s, r in runs_of(out / "coverage.csv").items():
-                    runs[rule].setdefault(s, {})[k] = r
-                print(f"seed {k}: explore under revisits {rule} done "
-                      f"({seconds['explore']:.0f} s of exploring so far)", flush=True)
+                strategies = learned + (list(args.baselines) if k == args.seeds[0] else [])
+                explore(tmp / f"explore_{k}_{rule}", k, rule, strategies, models_dir, op_dir)
+            for name, sets in variants:
+                if k not in (args.variant_seeds or args.seeds):
+                    continue
+                vdir = tmp / f"models_{k}_{name}"
+                pv = write_params(tmp / f"params_{k}_{name}.yaml", **{**common, **sets})
+                for m in args.variant_models:
+                    seconds["train"] += stage("train", "--params", str(pv), "--model", m,
+                                              "--dataset", data["dataset"], "--out",
+                                              str(vdir / m))
+                    print(f"seed {k}: {m}[{name}] trained", flush=True)
+                for rule in args.variant_rules or args.revisits:
+                    explore(tmp / f"explore_{k}_{rule}_{name}", k, rule,
+                            list(args.variant_models), vdir, tmp / "none", label=name)
 
     pairs = [tuple(p.split("-", 1)) for p in args.pairs] if args.pairs else [
-        (s, args.models[0]) for s in [*args.models[1:], *args.baselines]]
+        (s, args.models[0]) for s in [*learned[1:], *args.baselines]]
     result: dict = {"models": args.models, "seeds": args.seeds, "revisits": {},
                     "seconds": {k: round(v, 1) for k, v in seconds.items()}}
     lines = [f"# Learned exploration over training seeds {args.seeds}", "",
              f"Rooms {', '.join(raw['explore']['rooms'])} x starts {raw['explore']['starts']}; "
-             f"models {', '.join(args.models)} trained with `train.seed` in {args.seeds} "
+             f"models {', '.join(learned)} trained with `train.seed` in {args.seeds} "
              f"({'replicate 0: the pipeline models' if args.reuse_0 else 'all retrained'}); "
              f"baselines once. Per strategy: the mean over the runs of each seed, then "
              f"mean ± standard deviation over the seeds.", ""]
@@ -168,7 +261,9 @@ def main() -> None:
             if a not in R or b not in R:
                 continue
             per = {"final": [], "auc": []}
-            for k in sorted(set(R[a]) | set(R[b])):  # a baseline's one seed serves them all
+            both = (set(R[a]) | set(R[b]) if {a, b} & set(args.baselines)  # a baseline's
+                    else set(R[a]) & set(R[b]))  # one seed serves them all; else common seeds
+            for k in sorted(both):
                 ra, rb = (R[x].get(k, next(iter(R[x].values()))) for x in (a, b))
                 keys = sorted(set(ra) & set(rb))
                 for i, name in enumerate(("final", "auc")):
