@@ -14,9 +14,15 @@ are reused; only the new rooms are rendered):
 Calls only DVC: ``dvc exp run --temp -n NAME -S ...`` (a temporary copy of the
 workspace; the workspace itself is left as it is), then ``dvc exp show`` lists it
 with its metrics; ``dvc exp apply NAME`` brings its results into the workspace.
-``--dry`` prints the command and the parameters it gives, and checks them
-(``nbv.config.load_params``) without running anything. The last line printed is one
-line of JSON: {"name", "wall_s", "overrides"}.
+After the run, its results are read from the experiment (``dvc.api.read`` at its
+commit) into ``--out`` (default ``eval/large``, tracked in git): ``summary.md`` and
+``summary.json`` (the targets' figures: CNN2D's and CNN5D's final coverage and AUC over
+OracleDepth2's, BaseGain's, test and unseen-room F1, epochs run, wall time), and the
+experiment's exploration report, classification table, metrics and training histories.
+``--export`` does only that, for an experiment already run (``--wall-s``: its wall
+time, for the summary). ``--dry`` prints the command and the parameters it gives, and
+checks them (``nbv.config.load_params``) without running anything. The last line
+printed is one line of JSON: {"name", "wall_s", "overrides"}.
 """
 
 from __future__ import annotations
@@ -94,6 +100,96 @@ def check(overrides_: list[str]) -> None:
         load_params(path)
 
 
+MODELS = ("CNN2D", "CNN5D")
+EXPORT = ("eval/exploration/metrics.json", "eval/exploration/findings.md",
+          "eval/exploration/coverage.png", "eval/exploration/final.png",
+          "eval/exploration/trajectories.png", "eval/classification/metrics.json",
+          "eval/classification/table.md", "metrics/dataset.json",
+          *(f"models/{m}/{f}" for m in MODELS for f in ("metrics.json", "history.csv")))
+"""The experiment's files copied into ``--out`` (same relative paths)."""
+
+
+def experiment_commit(name: str, baseline: str) -> str:
+    """The commit of experiment ``name`` of the baseline commit ``baseline``."""
+    ref = f"refs/exps/{baseline[:2]}/{baseline[2:]}/{name}"
+    out = subprocess.run(["git", "rev-parse", "--verify", "-q", ref], cwd=ROOT,
+                         capture_output=True, text=True)
+    if out.returncode:
+        raise SystemExit(f"error: no experiment {name!r} of commit {baseline[:7]} ({ref}); "
+                         "`dvc exp show` lists the experiments")
+    return out.stdout.strip()
+
+
+def summary(files: dict[str, bytes], wall_s: float | None) -> dict:
+    """The targets' figures (issue 9's larger configuration) from the exported files."""
+    ex = json.loads(files["eval/exploration/metrics.json"])["strategies"]
+    cl = json.loads(files["eval/classification/metrics.json"])
+    od2 = ex["OracleDepth2"]
+    out: dict = {"wall_s": wall_s, "runs_per_strategy": od2["runs"],
+                 "n_train": {}, "strategies": {}}
+    for s in ("OracleDepth2", "BaseGain", "Random", *MODELS):
+        if s not in ex:
+            continue
+        e = ex[s]
+        out["strategies"][s] = {
+            "final": e["final_mean"], "final_std": e["final_std"], "auc": e["auc_mean"],
+            "final_over_od2": round(e["final_mean"] / od2["final_mean"], 4),
+            "auc_over_od2": round(e["auc_mean"] / od2["auc_mean"], 4),
+            "revisit_share": e.get("revisit_share"),
+            "onpolicy_accuracy": e.get("onpolicy_accuracy")}
+    for m in MODELS:
+        tm = json.loads(files[f"models/{m}/metrics.json"])
+        out["strategies"][m].update(
+            test_f1=round(cl["test"][m]["f1"], 4), unseen_f1=round(cl["unseen"]["models"][m]["f1"], 4),
+            best_epoch=tm["best_epoch"], epochs_run=tm.get("epochs_run", tm["epochs"]),
+            epochs=tm["epochs"], val_loss=round(tm["val_loss"], 4))
+        out["n_train"][m] = tm["n_train"]
+    out["targets_met"] = {m: out["strategies"][m]["final_over_od2"] >= 0.95
+                          and out["strategies"][m]["auc_over_od2"] >= 0.95 for m in MODELS}
+    return out
+
+
+def summary_markdown(sm: dict, name: str, commit: str) -> str:
+    wall = "-" if sm["wall_s"] is None else f"{sm['wall_s'] / 60:.1f} min"
+    lines = [f"# The larger configuration (`{name}`, experiment commit {commit[:7]})", "",
+             f"Wall time {wall} on the machine that ran it; {sm['runs_per_strategy']} runs "
+             "per strategy on the held-out rooms (revisits allowed). Target: CNN2D and "
+             "CNN5D each at least 0.95 of OracleDepth2's final coverage and of its AUC.", "",
+             "| strategy | final coverage | / OD2 | AUC | / OD2 | revisit share | on-policy "
+             "accuracy | test F1 | unseen F1 | epochs run (kept) | target |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for s, e in sm["strategies"].items():
+        learned = "test_f1" in e
+        pct = lambda x: "-" if x is None else f"{100 * x:.0f}%"  # noqa: E731
+        acc = lambda x: "-" if x is None else f"{x:.3f}"  # noqa: E731
+        lines.append(
+            f"| {s} | {e['final']:.3f} ± {e['final_std']:.3f} | {e['final_over_od2']:.3f} | "
+            f"{e['auc']:.3f} | {e['auc_over_od2']:.3f} | {pct(e['revisit_share'])} | "
+            f"{acc(e['onpolicy_accuracy'])} | "
+            + (f"{e['test_f1']:.3f} | {e['unseen_f1']:.3f} | {e['epochs_run']} "
+               f"({e['best_epoch']}) | {'met' if sm['targets_met'][s] else 'missed'} |"
+               if learned else "- | - | - | - |"))
+    return "\n".join(lines) + "\n"
+
+
+def export(name: str, baseline: str, out_dir: Path, wall_s: float | None) -> dict:
+    """Copy the experiment's EXPORT files into ``out_dir`` and write its summary."""
+    import dvc.api
+
+    commit = experiment_commit(name, baseline)
+    files = {f: dvc.api.read(f, repo=str(ROOT), rev=commit, mode="rb") for f in EXPORT}
+    for rel, data in files.items():
+        path = out_dir / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(data)
+    sm = {"name": name, "baseline": baseline, "experiment_commit": commit,
+          **summary(files, wall_s)}
+    (out_dir / "summary.json").write_text(json.dumps(sm, indent=2) + "\n")
+    (out_dir / "summary.md").write_text(summary_markdown(sm, name, commit))
+    print((out_dir / "summary.md").read_text())
+    return sm
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--rooms", type=int, default=20, help="new procedural training rooms")
@@ -101,7 +197,19 @@ def main(argv=None) -> None:
     p.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE",
                    help="more -S overrides, applied last")
     p.add_argument("--dry", action="store_true", help="print and check; run nothing")
+    p.add_argument("--out", type=Path, default=ROOT / "eval" / "large",
+                   help="where the experiment's results are written")
+    p.add_argument("--export", action="store_true",
+                   help="only write the results of an experiment already run")
+    p.add_argument("--baseline", default="HEAD",
+                   help="--export: the commit the experiment was run from")
+    p.add_argument("--wall-s", type=float, default=None, help="--export: its wall time")
     args = p.parse_args(argv)
+    rev = lambda r: subprocess.run(["git", "rev-parse", r], cwd=ROOT, check=True,  # noqa: E731
+                                   capture_output=True, text=True).stdout.strip()
+    if args.export:
+        export(args.name, rev(args.baseline), args.out, args.wall_s)
+        return
     if args.rooms < 0:
         p.error("--rooms: must be >= 0")
     raw = yaml.safe_load((ROOT / "params.yaml").read_text())
@@ -111,11 +219,13 @@ def main(argv=None) -> None:
     print(" ".join(cmd), flush=True)
     wall = None
     if not args.dry:
+        baseline = rev("HEAD")
         t0 = time.monotonic()
         out = subprocess.run([shutil.which("dvc") or "dvc", *cmd[1:]], cwd=ROOT)
         wall = round(time.monotonic() - t0, 1)
         if out.returncode:
             sys.exit(f"error: the experiment failed (exit {out.returncode}) after {wall} s")
+        export(args.name, baseline, args.out, wall)
     print(json.dumps({"name": args.name, "wall_s": wall, "overrides": sets}))
 
 
