@@ -153,3 +153,37 @@ def test_large_configuration_loads_and_keeps_the_held_out_rooms(capsys):
     assert "+onpolicy.rounds={}" in out["overrides"]
     with pytest.raises(SystemExit, match="already has rooms"):
         large.overrides({**raw, "rooms": [*raw["rooms"], "room_100"]}, 3)
+
+
+def test_large_summary_rates_the_models_against_the_oracle():
+    """``scripts/large.py``'s summary: each model's final coverage and AUC over
+    OracleDepth2's, hand-computed, and the 0.95 target judged on both."""
+    import importlib.util
+    import json
+
+    spec = importlib.util.spec_from_file_location("large", ROOT / "scripts" / "large.py")
+    large = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(large)
+
+    def strat(final, auc):
+        return {"final_mean": final, "final_std": 0.01, "auc_mean": auc, "runs": 20,
+                "revisit_share": 0.1, "onpolicy_accuracy": 0.5}
+
+    files = {
+        "eval/exploration/metrics.json": json.dumps({"strategies": {
+            "OracleDepth2": strat(0.80, 0.60), "BaseGain": strat(0.76, 0.50),
+            "CNN2D": strat(0.78, 0.57), "CNN5D": strat(0.78, 0.56)}}),
+        "eval/classification/metrics.json": json.dumps({
+            "test": {"CNN2D": {"f1": 0.61}, "CNN5D": {"f1": 0.62}},
+            "unseen": {"models": {"CNN2D": {"f1": 0.51}, "CNN5D": {"f1": 0.52}}}}),
+        **{f"models/{m}/metrics.json": json.dumps({
+            "best_epoch": 3, "epochs": 10, "epochs_run": 5, "val_loss": 1.0,
+            "n_train": 24000}) for m in ("CNN2D", "CNN5D")}}
+    sm = large.summary(files, 3600.0)
+    cnn2d, cnn5d = sm["strategies"]["CNN2D"], sm["strategies"]["CNN5D"]
+    assert cnn2d["final_over_od2"] == 0.975 and cnn2d["auc_over_od2"] == 0.95
+    assert cnn5d["auc_over_od2"] == pytest.approx(0.9333, abs=1e-4)
+    assert sm["targets_met"] == {"CNN2D": True, "CNN5D": False}
+    assert cnn2d["epochs_run"] == 5 and cnn2d["unseen_f1"] == 0.51
+    md = large.summary_markdown({"name": "large", **sm}, "large", "0123456789")
+    assert "| CNN2D |" in md and "| met |" in md and "| missed |" in md and "60.0 min" in md
