@@ -168,6 +168,11 @@ def main() -> None:
             "--models-onpolicy", str(op_dir), "--out", str(out))
         for s, r in runs_of(out / "coverage.csv").items():
             runs[rule].setdefault(s if label is None else f"{s}[{label}]", {})[k] = r
+        args.out.mkdir(parents=True, exist_ok=True)  # so far, should the run be stopped
+        (args.out / "runs_so_far.json").write_text(json.dumps(
+            {rule_: {s: {str(k_): {f"{room}/{start}": v for (room, start), v in r.items()}
+                         for k_, r in per.items()} for s, per in R.items()}
+             for rule_, R in runs.items()}))
         print(f"seed {k}: explore {'[' + label + '] ' if label else ''}under revisits {rule} "
               f"done ({seconds['explore']:.0f} s of exploring so far)", flush=True)
 
@@ -293,6 +298,7 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "seeds.md").write_text("\n".join(lines) + "\n")
     (args.out / "seeds.json").write_text(json.dumps(result, indent=2) + "\n")
+    (args.out / "runs_so_far.json").unlink(missing_ok=True)
     print("\n".join(lines))
     print(json.dumps(result))
 
