@@ -136,6 +136,9 @@ def main() -> None:
     ap.add_argument("--variant-rules", nargs="+", default=None, choices=["allow", "avoid"],
                     help="the revisit rules the variants explore under (default: --revisits)")
     ap.add_argument("--out", type=Path, default=ROOT / "eval" / "seeds")
+    ap.add_argument("--report-from", type=Path, default=None, metavar="RUNS_SO_FAR",
+                    help="run nothing: report the runs of a stopped run's runs_so_far.json "
+                    "(give the same --models, --seeds, --revisits, --onpolicy, --pairs)")
     args = ap.parse_args()
     variants = [parse_variant(v) for v in args.variant]
     unknown = set(args.variant_models) - set(args.models)
@@ -152,6 +155,12 @@ def main() -> None:
         raise SystemExit(f"--onpolicy: onpolicy.model {op_model} is not in --models")
     learned = [*args.models, *([f"{op_model}@r1"] if args.onpolicy else [])]
     runs: dict[str, dict[str, dict[int, dict]]] = {r: {} for r in args.revisits}
+    if args.report_from is not None:  # {rule: {strategy: {seed: {"room/start": [f, a]}}}}
+        saved = json.loads(args.report_from.read_text())
+        runs = {rule: {s: {int(k): {(key.rsplit("/", 1)[0], int(key.rsplit("/", 1)[1])):
+                                    tuple(v) for key, v in r.items()}
+                           for k, r in per.items()} for s, per in saved.get(rule, {}).items()}
+                for rule in args.revisits}
     data = {k: str(ROOT / "data" / k) for k in ("dataset", "scenes", "renders", "samples")}
     def explore(out: Path, k: int, rule: str, strategies: list[str], models_dir: Path,
                 op_dir: Path, label: str | None = None) -> None:
@@ -179,7 +188,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="nbv-seeds-") as tmp:
         tmp = Path(tmp)
         (tmp / "none").mkdir()
-        for k in args.seeds:
+        for k in ([] if args.report_from else args.seeds):
             models_dir = ROOT / "models" if (k == 0 and args.reuse_0) else tmp / f"models_{k}"
             first = {} if args.onpolicy else {"onpolicy__first_policies": ["OracleDepth2"]}
             common = dict(train__seed=k, train__models=list(args.models),
@@ -291,6 +300,10 @@ def main() -> None:
         result["revisits"][rule] = block
     result["wall_s"] = round(time.perf_counter() - t_start, 1)
     result["load_avg_1min"] = [round(load0, 2), round(os.getloadavg()[0], 2)]
+    if args.report_from is not None:
+        result["reported_from"] = str(args.report_from)
+        lines.append(f"Reported from {args.report_from.name}, the runs of a run stopped "
+                     "before its end (its times are not known here).")
     lines.append(f"Wall time {result['wall_s']:.0f} s (training {seconds['train']:.0f} s, "
                  f"exploring {seconds['explore']:.0f} s); load average "
                  f"{result['load_avg_1min'][0]} at the start, {result['load_avg_1min'][1]} at "
@@ -298,7 +311,8 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "seeds.md").write_text("\n".join(lines) + "\n")
     (args.out / "seeds.json").write_text(json.dumps(result, indent=2) + "\n")
-    (args.out / "runs_so_far.json").unlink(missing_ok=True)
+    if args.report_from is None:
+        (args.out / "runs_so_far.json").unlink(missing_ok=True)
     print("\n".join(lines))
     print(json.dumps(result))
 
