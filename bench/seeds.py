@@ -35,7 +35,7 @@ one line.
         [--revisits allow avoid] [--baselines OracleDepth2 BaseGain] [--jobs 2]
         [--onpolicy] [--variant soft:train.target=soft] [--variant-models CNN5D]
         [--variant-seeds 0 1 2] [--variant-rules allow] [--pairs A-B ...]
-        [--out eval/seeds]
+        [--report-from eval/seeds/runs_so_far.json] [--out eval/seeds]
 """
 
 from __future__ import annotations

@@ -158,10 +158,10 @@ def summary_markdown(sm: dict, name: str, commit: str) -> str:
              "| strategy | final coverage | / OD2 | AUC | / OD2 | revisit share | on-policy "
              "accuracy | test F1 | unseen F1 | epochs run (kept) | target |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
+    pct = lambda x: "-" if x is None else f"{100 * x:.0f}%"  # noqa: E731
+    acc = lambda x: "-" if x is None else f"{x:.3f}"  # noqa: E731
     for s, e in sm["strategies"].items():
         learned = "test_f1" in e
-        pct = lambda x: "-" if x is None else f"{100 * x:.0f}%"  # noqa: E731
-        acc = lambda x: "-" if x is None else f"{x:.3f}"  # noqa: E731
         lines.append(
             f"| {s} | {e['final']:.3f} ± {e['final_std']:.3f} | {e['final_over_od2']:.3f} | "
             f"{e['auc']:.3f} | {e['auc_over_od2']:.3f} | {pct(e['revisit_share'])} | "
