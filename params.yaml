@@ -146,8 +146,8 @@ explore:                     # the exploration benchmark (docs/exploration.md)
   early_step: 30             # findings: "explores fastest early" = coverage at this step
   close_margin: 0.02         # findings: final coverages this close count as "close"
   approach_ratio: 0.9        # findings: "approaches OracleDepth2" = at least 90% of its final
-  jobs: 1                    # worker processes over (room, start) runs; 1 = in-process |
-                             # auto = one per core (same runs; decision times comparable at 1)
+  jobs: auto                 # worker processes over (room, start) runs: auto = one per core |
+                             # 1 = in-process (same runs; decision times comparable at 1)
   revisits: allow            # allow (the paper's protocol) | avoid: prefer moves to unvisited views
   ours: null                 # quality metrics: our model vs CNN5D; null = the best on-policy
                              # model (<model>@<round>) that ran, else the best learned but CNN5D
@@ -164,5 +164,5 @@ onpolicy:                    # training states from the policies' own runs (DAgg
   steps: 150                 # moves per run (as explore.steps); each decision's state is a sample
   share: 0.5                 # on-policy share of every class in every split of the mixed dataset
   revisits: allow            # the runs' revisit rule (as explore.revisits, set apart from it)
-  jobs: 1                    # worker processes over a room's start views; 1 = in-process |
-                             # auto = one per core (same samples)
+  jobs: auto                 # worker processes over a room's start views: auto = one per
+                             # core | 1 = in-process (same samples)

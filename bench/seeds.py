@@ -18,11 +18,12 @@ difference A - B over the same room and start, per seed its mean and standard er
 and over the seeds the mean and how many seeds agree in sign and lie beyond twice their
 paired standard error ("survives": all of them do).
 
-``--onpolicy`` also runs, per seed, the first on-policy round as the pipeline does
-(``onpolicy_start``, ``onpolicy --round r1``, ``dataset_onpolicy``, ``train_onpolicy``:
-the expert's and that seed's ``onpolicy.model`` runs in the training rooms, the mix,
-the model trained on it at the same seed; replicate 0 with ``--reuse-0`` reuses the
-pipeline's ``models_onpolicy/``) and explores ``<onpolicy.model>@r1`` beside the models.
+``--onpolicy`` also runs, per seed, the on-policy rounds of ``onpolicy.rounds`` as the
+pipeline does (``onpolicy_start``, then per round ``onpolicy``, ``dataset_onpolicy``,
+``train_onpolicy``: round 1 the expert's and that seed's ``onpolicy.model`` runs in the
+training rooms, each later round the previous round's model's; the mix; the model
+trained on it at the same seed; replicate 0 with ``--reuse-0`` reuses the pipeline's
+``models_onpolicy/``) and explores ``<onpolicy.model>@<round>`` beside the models.
 ``--variant NAME:KEY=VALUE[,KEY=VALUE...]`` (repeatable; e.g. ``soft:train.target=soft``)
 trains ``--variant-models`` with those ``train`` keys per seed of ``--variant-seeds`` and
 explores them under ``--variant-rules`` as the strategies ``<model>[NAME]``. A pair of
@@ -78,22 +79,39 @@ def parse_variant(text: str) -> tuple[str, dict[str, object]]:
     return name, out
 
 
-def onpolicy_round(p: Path, models_dir: Path, models_out: Path, work: Path,
-                   data: dict[str, str]) -> float:
-    """The pipeline's first on-policy round from the models of ``models_dir`` with the
-    parameters ``p``: ``models_out``/r0 (the copied first policies) and ``models_out``/r1
-    (the model trained on the mix); the stages' wall time in seconds."""
+def round_order(rounds: dict[str, str]) -> list[str]:
+    """The rounds of ``onpolicy.rounds`` ({round: previous}) in the order they run:
+    each after the one it names (r0 = the paper-recipe models)."""
+    order, done = [], {"r0"}
+    while len(order) < len(rounds):
+        ready = [r for r, prev in rounds.items() if r not in done and prev in done]
+        if not ready:
+            raise SystemExit(f"params.yaml: onpolicy.rounds {rounds} is not a chain from r0")
+        order += ready
+        done.update(ready)
+    return order
+
+
+def onpolicy_rounds(p: Path, rounds: dict[str, str], models_dir: Path, models_out: Path,
+                    work: Path, data: dict[str, str]) -> float:
+    """The pipeline's on-policy rounds (``rounds``: onpolicy.rounds) from the models of
+    ``models_dir`` with the parameters ``p``: ``models_out``/r0 (the copied first
+    policies) and ``models_out``/<round> (the model trained on each round's mix); the
+    stages' wall time in seconds."""
     seconds = stage("onpolicy_start", "--params", str(p), "--models", str(models_dir),
                     "--out-models", str(models_out / "r0"), "--out", str(work / "r0"))
-    seconds += stage("onpolicy", "--params", str(p), "--round", "r1", "--previous",
-                     str(work / "r0"), "--models", str(models_out / "r0"), "--scenes",
-                     data["scenes"], "--renders", data["renders"], "--samples",
-                     data["samples"], "--out", str(work / "r1"))
-    seconds += stage("dataset_onpolicy", "--params", str(p), "--samples", data["samples"],
-                     "--onpolicy", str(work / "r1"), "--out", str(work / "dataset"),
-                     "--manifest", str(work / "dataset.json"))
-    seconds += stage("train_onpolicy", "--params", str(p), "--round", "r1", "--dataset",
-                     str(work / "dataset"), "--out", str(models_out / "r1"))
+    for key in round_order(rounds):
+        prev = rounds[key]
+        seconds += stage("onpolicy", "--params", str(p), "--round", key, "--previous",
+                         str(work / prev), "--models", str(models_out / prev), "--scenes",
+                         data["scenes"], "--renders", data["renders"], "--samples",
+                         data["samples"], "--out", str(work / key))
+        seconds += stage("dataset_onpolicy", "--params", str(p), "--samples",
+                         data["samples"], "--onpolicy", str(work / key), "--out",
+                         str(work / f"dataset_{key}"), "--manifest",
+                         str(work / f"dataset_{key}.json"))
+        seconds += stage("train_onpolicy", "--params", str(p), "--round", key, "--dataset",
+                         str(work / f"dataset_{key}"), "--out", str(models_out / key))
     return seconds
 
 
@@ -126,7 +144,8 @@ def main() -> None:
                     "model and baseline against the first model)")
     ap.add_argument("--jobs", type=int, default=2, help="explore.jobs and onpolicy.jobs")
     ap.add_argument("--onpolicy", action="store_true",
-                    help="also the first on-policy round per seed, explored as <model>@r1")
+                    help="also the on-policy rounds (onpolicy.rounds) per seed, explored as "
+                    "<model>@<round>")
     ap.add_argument("--variant", action="append", default=[],
                     metavar="NAME:train.KEY=VALUE[,...]",
                     help="a training variant, explored as <model>[NAME] (repeatable)")
@@ -153,7 +172,10 @@ def main() -> None:
     op_model = raw["onpolicy"]["model"]
     if args.onpolicy and op_model not in args.models:
         raise SystemExit(f"--onpolicy: onpolicy.model {op_model} is not in --models")
-    learned = [*args.models, *([f"{op_model}@r1"] if args.onpolicy else [])]
+    rounds = dict(raw["onpolicy"]["rounds"]) if args.onpolicy else {}
+    if args.onpolicy and not rounds:
+        raise SystemExit("--onpolicy: params.yaml's onpolicy.rounds is empty")
+    learned = [*args.models, *(f"{op_model}@{r}" for r in round_order(rounds))]
     runs: dict[str, dict[str, dict[int, dict]]] = {r: {} for r in args.revisits}
     if args.report_from is not None:  # {rule: {strategy: {seed: {"room/start": [f, a]}}}}
         saved = json.loads(args.report_from.read_text())
@@ -167,7 +189,8 @@ def main() -> None:
         """The explore stage for ``strategies`` of seed ``k`` under ``rule``; its runs into
         ``runs`` (a variant's strategies renamed ``<model>[label]``)."""
         pe = write_params(out.with_suffix(".yaml"), train__seed=k,
-                          train__models=list(args.models), onpolicy__rounds={"r1": "r0"},
+                          train__models=list(args.models),
+                          onpolicy__rounds=rounds or {"r1": "r0"},
                           onpolicy__first_policies=["OracleDepth2"],
                           explore__strategies=strategies, explore__revisits=rule,
                           explore__jobs=args.jobs, explore__ours=None)
@@ -192,7 +215,8 @@ def main() -> None:
             models_dir = ROOT / "models" if (k == 0 and args.reuse_0) else tmp / f"models_{k}"
             first = {} if args.onpolicy else {"onpolicy__first_policies": ["OracleDepth2"]}
             common = dict(train__seed=k, train__models=list(args.models),
-                          onpolicy__rounds={"r1": "r0"}, onpolicy__jobs=args.jobs, **first)
+                          onpolicy__rounds=rounds or {"r1": "r0"}, onpolicy__jobs=args.jobs,
+                          **first)
             p = write_params(tmp / f"params_{k}.yaml", **common)
             if models_dir != ROOT / "models":
                 for m in args.models:
@@ -207,10 +231,11 @@ def main() -> None:
                     op_dir = ROOT / "models_onpolicy"
                 else:
                     op_dir = tmp / f"models_onpolicy_{k}"
-                    seconds["onpolicy"] += onpolicy_round(p, models_dir, op_dir,
-                                                          tmp / f"onpolicy_{k}", data)
-                    print(f"seed {k}: on-policy round r1 done ({seconds['onpolicy']:.0f} s "
-                          "of on-policy rounds so far)", flush=True)
+                    seconds["onpolicy"] += onpolicy_rounds(p, rounds, models_dir, op_dir,
+                                                           tmp / f"onpolicy_{k}", data)
+                    print(f"seed {k}: on-policy rounds {', '.join(round_order(rounds))} "
+                          f"done ({seconds['onpolicy']:.0f} s of on-policy rounds so far)",
+                          flush=True)
             for rule in args.revisits:
                 strategies = learned + (list(args.baselines) if k == args.seeds[0] else [])
                 explore(tmp / f"explore_{k}_{rule}", k, rule, strategies, models_dir, op_dir)
