@@ -8,8 +8,16 @@ Run from the project root on a reproduced default pipeline (its renders and samp
 are reused; only the new rooms are rendered):
 
     .venv/bin/python scripts/large.py [--rooms 20] [--name large] [--dry]
-                                      [--set KEY=VALUE ...]
+                                      [--onpolicy ROOM ...] [--set KEY=VALUE ...]
     make large
+
+``--onpolicy ROOM ...`` adds the pipeline's first on-policy round (``onpolicy.rounds:
+{r1: r0}``) in those training rooms only (``onpolicy.rooms``; every split of the
+dataset needs some, as ``dataset.split_by: room`` puts a room's on-policy samples in
+its split): the expert's and the larger CNN5D's runs there, mixed with the
+neighbourhood samples, and CNN5D trained on the mix with the same recipe, explored as
+``CNN5D@r1``. On a workspace where the experiment without it ran, DVC's run cache
+restores every stage before the round.
 
 Calls only DVC: ``dvc exp run --temp -n NAME -S ...`` (a temporary copy of the
 workspace; the workspace itself is left as it is), then ``dvc exp show`` lists it
@@ -70,12 +78,13 @@ seeded 24,000-sample training subset (4x the default's) drawn from every trainin
 whole rooms per split, at most 25,000 samples per class in the dataset (about 100,000:
 all of 23 rooms would be about 450,000, some 14 GB in memory for a model's two
 channels, and a dataset stage of many minutes for samples training never reads), and
-the strategies the targets compare. No on-policy round (it would run in every
-training room)."""
+the strategies the targets compare. No on-policy round unless ``--onpolicy`` (by
+default it would run in every training room)."""
 
 
-def overrides(raw: dict, n_rooms: int) -> list[str]:
-    """The ``-S`` overrides, in order, for ``n_rooms`` new training rooms."""
+def overrides(raw: dict, n_rooms: int, onpolicy_rooms: list[str] | None = None) -> list[str]:
+    """The ``-S`` overrides, in order, for ``n_rooms`` new training rooms; with
+    ``onpolicy_rooms`` one on-policy round in those rooms (explored as ``CNN5D@r1``)."""
     new = [f"room_{FIRST_SEED + k}" for k in range(n_rooms)]
     clash = set(new) & (set(raw["rooms"]) | set(raw["scenes"]["procedural_rooms"]))
     if clash:
@@ -85,8 +94,17 @@ def overrides(raw: dict, n_rooms: int) -> list[str]:
     out = [f"rooms=[{','.join(rooms)}]", f"dataset.train_rooms=[{','.join(train)}]",
            *(f"+scenes.procedural_rooms.{r}={{seed:{FIRST_SEED + k},shape:auto}}"
              for k, r in enumerate(new)),
-           *NO_ROUNDS]
-    return out + [f"{k}={v}" for k, v in RECIPE.items()]
+           *(NO_ROUNDS if onpolicy_rooms is None else [])]
+    recipe = dict(RECIPE)
+    if onpolicy_rooms is not None:
+        unknown = sorted(set(onpolicy_rooms) - set(train))
+        if unknown:
+            raise SystemExit(f"error: --onpolicy: {unknown} are not training rooms of the "
+                             "larger configuration")
+        out += ["~onpolicy.rounds", "+onpolicy.rounds={r1:r0}",
+                f"onpolicy.rooms=[{','.join(onpolicy_rooms)}]"]
+        recipe["explore.strategies"] = recipe["explore.strategies"][:-1] + f",{ONPOLICY}]"
+    return out + [f"{k}={v}" for k, v in recipe.items()]
 
 
 def check(overrides_: list[str]) -> None:
@@ -101,12 +119,15 @@ def check(overrides_: list[str]) -> None:
 
 
 MODELS = ("CNN2D", "CNN5D")
+ONPOLICY = "CNN5D@r1"
 EXPORT = ("eval/exploration/metrics.json", "eval/exploration/findings.md",
           "eval/exploration/coverage.png", "eval/exploration/final.png",
           "eval/exploration/trajectories.png", "eval/classification/metrics.json",
           "eval/classification/table.md", "metrics/dataset.json",
           *(f"models/{m}/{f}" for m in MODELS for f in ("metrics.json", "history.csv")))
 """The experiment's files copied into ``--out`` (same relative paths)."""
+EXPORT_ONPOLICY = tuple(f"models_onpolicy/r1/CNN5D/{f}" for f in ("metrics.json", "history.csv"))
+"""Copied too when the experiment ran an on-policy round (``--onpolicy``)."""
 
 
 def experiment_commit(name: str, baseline: str) -> str:
@@ -121,13 +142,14 @@ def experiment_commit(name: str, baseline: str) -> str:
 
 
 def summary(files: dict[str, bytes], wall_s: float | None) -> dict:
-    """The targets' figures (issue 9's larger configuration) from the exported files."""
+    """The targets' figures (issue 9's larger configuration) from the exported files
+    (``CNN5D@r1`` too when the experiment ran an on-policy round)."""
     ex = json.loads(files["eval/exploration/metrics.json"])["strategies"]
     cl = json.loads(files["eval/classification/metrics.json"])
     od2 = ex["OracleDepth2"]
     out: dict = {"wall_s": wall_s, "runs_per_strategy": od2["runs"],
                  "n_train": {}, "strategies": {}}
-    for s in ("OracleDepth2", "BaseGain", "Random", *MODELS):
+    for s in ("OracleDepth2", "BaseGain", "Random", *MODELS, ONPOLICY):
         if s not in ex:
             continue
         e = ex[s]
@@ -145,7 +167,8 @@ def summary(files: dict[str, bytes], wall_s: float | None) -> dict:
             epochs=tm["epochs"], val_loss=round(tm["val_loss"], 4))
         out["n_train"][m] = tm["n_train"]
     out["targets_met"] = {m: out["strategies"][m]["final_over_od2"] >= 0.95
-                          and out["strategies"][m]["auc_over_od2"] >= 0.95 for m in MODELS}
+                          and out["strategies"][m]["auc_over_od2"] >= 0.95
+                          for m in (*MODELS, ONPOLICY) if m in out["strategies"]}
     return out
 
 
@@ -162,13 +185,13 @@ def summary_markdown(sm: dict, name: str, commit: str) -> str:
     acc = lambda x: "-" if x is None else f"{x:.3f}"  # noqa: E731
     for s, e in sm["strategies"].items():
         learned = "test_f1" in e
+        met = ("met" if sm["targets_met"][s] else "missed") if s in sm["targets_met"] else "-"
         lines.append(
             f"| {s} | {e['final']:.3f} ± {e['final_std']:.3f} | {e['final_over_od2']:.3f} | "
             f"{e['auc']:.3f} | {e['auc_over_od2']:.3f} | {pct(e['revisit_share'])} | "
             f"{acc(e['onpolicy_accuracy'])} | "
             + (f"{e['test_f1']:.3f} | {e['unseen_f1']:.3f} | {e['epochs_run']} "
-               f"({e['best_epoch']}) | {'met' if sm['targets_met'][s] else 'missed'} |"
-               if learned else "- | - | - | - |"))
+               f"({e['best_epoch']}) | {met} |" if learned else f"- | - | - | {met} |"))
     return "\n".join(lines) + "\n"
 
 
@@ -178,6 +201,11 @@ def export(name: str, baseline: str, out_dir: Path, wall_s: float | None) -> dic
 
     commit = experiment_commit(name, baseline)
     files = {f: dvc.api.read(f, repo=str(ROOT), rev=commit, mode="rb") for f in EXPORT}
+    for f in EXPORT_ONPOLICY:
+        try:
+            files[f] = dvc.api.read(f, repo=str(ROOT), rev=commit, mode="rb")
+        except FileNotFoundError:  # no on-policy round
+            pass
     for rel, data in files.items():
         path = out_dir / rel
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -194,6 +222,8 @@ def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--rooms", type=int, default=20, help="new procedural training rooms")
     p.add_argument("--name", default="large", help="the experiment's name")
+    p.add_argument("--onpolicy", nargs="+", default=None, metavar="ROOM",
+                   help="one on-policy round in these training rooms (CNN5D@r1)")
     p.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE",
                    help="more -S overrides, applied last")
     p.add_argument("--dry", action="store_true", help="print and check; run nothing")
@@ -213,7 +243,7 @@ def main(argv=None) -> None:
     if args.rooms < 0:
         p.error("--rooms: must be >= 0")
     raw = yaml.safe_load((ROOT / "params.yaml").read_text())
-    sets = overrides(raw, args.rooms) + list(args.set)
+    sets = overrides(raw, args.rooms, args.onpolicy) + list(args.set)
     check(sets)
     cmd = ["dvc", "exp", "run", "--temp", "-n", args.name, *[a for o in sets for a in ("-S", o)]]
     print(" ".join(cmd), flush=True)

@@ -155,6 +155,32 @@ def test_large_configuration_loads_and_keeps_the_held_out_rooms(capsys):
         large.overrides({**raw, "rooms": [*raw["rooms"], "room_100"]}, 3)
 
 
+def test_large_configuration_with_an_onpolicy_round_loads_and_refuses_held_out_rooms(tmp_path):
+    """``scripts/large.py --onpolicy ROOM ...``: one round (r1) in those rooms only,
+    ``CNN5D@r1`` explored, parameters that load; an exploration room is refused."""
+    import importlib.util
+    import shutil
+
+    import yaml
+    from dvc.utils.hydra import apply_overrides
+
+    spec = importlib.util.spec_from_file_location("large", ROOT / "scripts" / "large.py")
+    large = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(large)
+    raw = yaml.safe_load((ROOT / "params.yaml").read_text())
+    sets = large.overrides(raw, 2, ["room_000", "room_101"])
+    assert "+onpolicy.rounds={}" not in sets and "+onpolicy.rounds={r1:r0}" in sets
+    path = tmp_path / "params.yaml"
+    shutil.copy(ROOT / "params.yaml", path)
+    apply_overrides(str(path), sets)  # as DVC applies -S
+    params = load_params(path)
+    assert dict(params.onpolicy.rounds) == {"r1": "r0"}
+    assert params.onpolicy_rooms == ("room_000", "room_101")
+    assert params.explore.strategies[-1] == "CNN5D@r1"
+    with pytest.raises(SystemExit, match="room_003"):
+        large.overrides(raw, 2, ["room_000", "room_003"])
+
+
 def test_large_summary_rates_the_models_against_the_oracle():
     """``scripts/large.py``'s summary: each model's final coverage and AUC over
     OracleDepth2's, hand-computed, and the 0.95 target judged on both."""
@@ -172,7 +198,8 @@ def test_large_summary_rates_the_models_against_the_oracle():
     files = {
         "eval/exploration/metrics.json": json.dumps({"strategies": {
             "OracleDepth2": strat(0.80, 0.60), "BaseGain": strat(0.76, 0.50),
-            "CNN2D": strat(0.78, 0.57), "CNN5D": strat(0.78, 0.56)}}),
+            "CNN2D": strat(0.78, 0.57), "CNN5D": strat(0.78, 0.56),
+            "CNN5D@r1": strat(0.79, 0.58)}}),
         "eval/classification/metrics.json": json.dumps({
             "test": {"CNN2D": {"f1": 0.61}, "CNN5D": {"f1": 0.62}},
             "unseen": {"models": {"CNN2D": {"f1": 0.51}, "CNN5D": {"f1": 0.52}}}}),
@@ -183,7 +210,9 @@ def test_large_summary_rates_the_models_against_the_oracle():
     cnn2d, cnn5d = sm["strategies"]["CNN2D"], sm["strategies"]["CNN5D"]
     assert cnn2d["final_over_od2"] == 0.975 and cnn2d["auc_over_od2"] == 0.95
     assert cnn5d["auc_over_od2"] == pytest.approx(0.9333, abs=1e-4)
-    assert sm["targets_met"] == {"CNN2D": True, "CNN5D": False}
+    assert sm["targets_met"] == {"CNN2D": True, "CNN5D": False, "CNN5D@r1": True}
+    assert sm["strategies"]["CNN5D@r1"]["final_over_od2"] == 0.9875
     assert cnn2d["epochs_run"] == 5 and cnn2d["unseen_f1"] == 0.51
     md = large.summary_markdown({"name": "large", **sm}, "large", "0123456789")
     assert "| CNN2D |" in md and "| met |" in md and "| missed |" in md and "60.0 min" in md
+    assert "| CNN5D@r1 |" in md and "| - | - | - | met |" in md
