@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import shutil
 import zlib
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -272,7 +273,8 @@ def collect_round(round_name: str, previous_dir: str | Path, models_dir: str | P
             "steps": cfg.steps, "revisits": cfg.revisits, "n_views": room.n_views,
             "depth_max_m": base.depth_max_m,
             "tie_break": params.samples.tie_break,
-            "params_hash": section_hash(cfg) + section_hash(base),
+            # onpolicy.jobs hashed as 1: it changes where the runs compute, not the samples
+            "params_hash": section_hash(replace(cfg, jobs=1)) + section_hash(base),
             **design.recorded(data_settings)})
         files[room_name] = rel
         summary["rooms"][room_name] = s

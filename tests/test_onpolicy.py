@@ -357,3 +357,21 @@ def test_revisit_rule_of_the_runs(fx):
     assert runs["allow"]["revisit_share"] > 0.9 and runs["allow"]["states_kept"] <= 2 * 3
     assert runs["avoid"]["revisit_share"] < 0.2
     assert runs["avoid"]["states_kept"] > 0.8 * 2 * STEPS
+
+
+def test_round_files_do_not_depend_on_the_workers(tmp_path, fx, models_dir, params, monkeypatch):
+    """onpolicy.jobs changes where a round's runs compute, not its files: the same bytes
+    (the parameter hash takes jobs as 1, as the samples stage does)."""
+    import nbv.onpolicy as onpolicy
+
+    monkeypatch.setattr(onpolicy, "load_room", lambda name, *a, **k: fx["room"])
+    start_rounds(models_dir, params.onpolicy.first_policies, tmp_path / "m0", tmp_path / "d0")
+    files = {}
+    for jobs in (1, 2):
+        cfg = dataclasses.replace(params.onpolicy, rooms=("room_000",), starts=2, steps=4,
+                                  jobs=jobs)
+        out = tmp_path / f"d1_{jobs}"
+        collect_round("r1", tmp_path / "d0", tmp_path / "m0", "s", "r", "x", out,
+                      dataclasses.replace(params, onpolicy=cfg))
+        files[jobs] = (out / "r1" / "room_000" / "onpolicy.h5").read_bytes()
+    assert files[1] == files[2]
