@@ -457,6 +457,8 @@ def _neighbourhood_parts(pool: Pool, r: int, which: np.ndarray):
         block = read_rows(path, ("utility", "utility_map"), lo, hi)
         for si, s in enumerate(SPLITS):
             mine = sel[which[sel] == si]
+            if not len(mine):  # under split_by: room a room's samples are in one split
+                continue
             local = pool.row[mine] - lo
             view = pool.arrays["view"][mine]
             part = {k: pool.arrays[k][mine] for k in

@@ -468,6 +468,21 @@ def test_mixed_share_zero_is_the_dataset_without_onpolicy_samples(tmp_path, mixe
             np.testing.assert_array_equal(plain[k], mix[k], err_msg=f"{s}/{k}")
 
 
+def test_mixed_dataset_split_by_room_keeps_rooms_disjoint(tmp_path):
+    """Under ``split_by: room`` each room, with its on-policy states, lands in one split:
+    the other splits take none of its samples (the larger configuration's case)."""
+    _, _, out, manifest = _mixed(tmp_path, 0.5, "mixroom", split_by="room")
+    seen = {}
+    for s in SPLITS:
+        a, metas = _split_arrays(out, manifest, s, ["room", "source"])
+        names = set(np.asarray(metas[0]["rooms"])[a["room"]])
+        assert names == set(manifest["rooms"][s].split(",")) and len(names) == 1
+        assert set(a["source"].tolist()) == {0, 1}
+        for n in names:
+            assert n not in seen, f"{n} in {seen.get(n)} and {s}"
+            seen[n] = s
+
+
 def test_mixed_refuses_held_out_rooms_and_sample_split(tmp_path, mixed):
     import json
 
