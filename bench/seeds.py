@@ -53,6 +53,8 @@ import numpy as np
 import yaml
 from _stage import ROOT, stage  # bench/, the script's folder
 
+from nbv.config import load_params
+
 
 def write_params(path: Path, **sections) -> Path:
     raw = yaml.safe_load((ROOT / "params.yaml").read_text())
@@ -79,29 +81,16 @@ def parse_variant(text: str) -> tuple[str, dict[str, object]]:
     return name, out
 
 
-def round_order(rounds: dict[str, str]) -> list[str]:
-    """The rounds of ``onpolicy.rounds`` ({round: previous}) in the order they run:
-    each after the one it names (r0 = the paper-recipe models)."""
-    order, done = [], {"r0"}
-    while len(order) < len(rounds):
-        ready = [r for r, prev in rounds.items() if r not in done and prev in done]
-        if not ready:
-            raise SystemExit(f"params.yaml: onpolicy.rounds {rounds} is not a chain from r0")
-        order += ready
-        done.update(ready)
-    return order
-
-
 def onpolicy_rounds(p: Path, rounds: dict[str, str], models_dir: Path, models_out: Path,
                     work: Path, data: dict[str, str]) -> float:
     """The pipeline's on-policy rounds (``rounds``: onpolicy.rounds) from the models of
     ``models_dir`` with the parameters ``p``: ``models_out``/r0 (the copied first
-    policies) and ``models_out``/<round> (the model trained on each round's mix); the
-    stages' wall time in seconds."""
+    policies) and ``models_out``/<round> (the model trained on each round's mix), in the
+    order of ``rounds`` (the strict loader makes it the order they run: each names the
+    one before); the stages' wall time in seconds."""
     seconds = stage("onpolicy_start", "--params", str(p), "--models", str(models_dir),
                     "--out-models", str(models_out / "r0"), "--out", str(work / "r0"))
-    for key in round_order(rounds):
-        prev = rounds[key]
+    for key, prev in rounds.items():
         seconds += stage("onpolicy", "--params", str(p), "--round", key, "--previous",
                          str(work / prev), "--models", str(models_out / prev), "--scenes",
                          data["scenes"], "--renders", data["renders"], "--samples",
@@ -172,10 +161,11 @@ def main() -> None:
     op_model = raw["onpolicy"]["model"]
     if args.onpolicy and op_model not in args.models:
         raise SystemExit(f"--onpolicy: onpolicy.model {op_model} is not in --models")
-    rounds = dict(raw["onpolicy"]["rounds"]) if args.onpolicy else {}
+    # strictly loaded: each round names the one before it, so the order is the run order
+    rounds = dict(load_params(ROOT / "params.yaml").onpolicy.rounds) if args.onpolicy else {}
     if args.onpolicy and not rounds:
         raise SystemExit("--onpolicy: params.yaml's onpolicy.rounds is empty")
-    learned = [*args.models, *(f"{op_model}@{r}" for r in round_order(rounds))]
+    learned = [*args.models, *(f"{op_model}@{r}" for r in rounds)]
     runs: dict[str, dict[str, dict[int, dict]]] = {r: {} for r in args.revisits}
     if args.report_from is not None:  # {rule: {strategy: {seed: {"room/start": [f, a]}}}}
         saved = json.loads(args.report_from.read_text())
@@ -233,7 +223,7 @@ def main() -> None:
                     op_dir = tmp / f"models_onpolicy_{k}"
                     seconds["onpolicy"] += onpolicy_rounds(p, rounds, models_dir, op_dir,
                                                            tmp / f"onpolicy_{k}", data)
-                    print(f"seed {k}: on-policy rounds {', '.join(round_order(rounds))} "
+                    print(f"seed {k}: on-policy rounds {', '.join(rounds)} "
                           f"done ({seconds['onpolicy']:.0f} s of on-policy rounds so far)",
                           flush=True)
             for rule in args.revisits:
