@@ -126,7 +126,8 @@ EXPORT = ("eval/exploration/metrics.json", "eval/exploration/findings.md",
           "eval/classification/table.md", "metrics/dataset.json",
           *(f"models/{m}/{f}" for m in MODELS for f in ("metrics.json", "history.csv")))
 """The experiment's files copied into ``--out`` (same relative paths)."""
-EXPORT_ONPOLICY = tuple(f"models_onpolicy/r1/CNN5D/{f}" for f in ("metrics.json", "history.csv"))
+EXPORT_ONPOLICY = tuple(f"models_onpolicy/{ONPOLICY.split('@')[1]}/{ONPOLICY.split('@')[0]}/{f}"
+                        for f in ("metrics.json", "history.csv"))
 """Copied too when the experiment ran an on-policy round (``--onpolicy``)."""
 
 
