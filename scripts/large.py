@@ -8,7 +8,8 @@ Run from the project root on a reproduced default pipeline (its renders and samp
 are reused; only the new rooms are rendered):
 
     .venv/bin/python scripts/large.py [--rooms 20] [--name large] [--dry]
-                                      [--onpolicy ROOM ...] [--set KEY=VALUE ...]
+                                      [--onpolicy ROOM ... [--onpolicy-model CNN2D]]
+                                      [--set KEY=VALUE ...]
     make large
 
 ``--onpolicy ROOM ...`` adds the pipeline's first on-policy round (``onpolicy.rounds:
@@ -16,8 +17,11 @@ are reused; only the new rooms are rendered):
 dataset needs some, as ``dataset.split_by: room`` puts a room's on-policy samples in
 its split): the expert's and the larger CNN5D's runs there, mixed with the
 neighbourhood samples, and CNN5D trained on the mix with the same recipe, explored as
-``CNN5D@r1``. On a workspace where the experiment without it ran, DVC's run cache
-restores every stage before the round.
+``CNN5D@r1``. ``--onpolicy-model CNN2D`` makes the round CNN2D's instead
+(``onpolicy.model`` and the second of ``onpolicy.first_policies``: the expert's and the
+larger CNN2D's runs, CNN2D trained on the mix, explored as ``CNN2D@r1``). On a
+workspace where the experiment without it ran, DVC's run cache restores every stage
+before the round.
 
 Calls only DVC: ``dvc exp run --temp -n NAME -S ...`` (a temporary copy of the
 workspace; the workspace itself is left as it is), then ``dvc exp show`` lists it
@@ -82,9 +86,11 @@ the strategies the targets compare. No on-policy round unless ``--onpolicy`` (by
 default it would run in every training room)."""
 
 
-def overrides(raw: dict, n_rooms: int, onpolicy_rooms: list[str] | None = None) -> list[str]:
+def overrides(raw: dict, n_rooms: int, onpolicy_rooms: list[str] | None = None,
+              onpolicy_model: str = "CNN5D") -> list[str]:
     """The ``-S`` overrides, in order, for ``n_rooms`` new training rooms; with
-    ``onpolicy_rooms`` one on-policy round in those rooms (explored as ``CNN5D@r1``)."""
+    ``onpolicy_rooms`` one on-policy round in those rooms, ``onpolicy_model``'s (run
+    beside the expert, trained on the mix, explored as ``<onpolicy_model>@r1``)."""
     new = [f"room_{FIRST_SEED + k}" for k in range(n_rooms)]
     clash = set(new) & (set(raw["rooms"]) | set(raw["scenes"]["procedural_rooms"]))
     if clash:
@@ -101,9 +107,16 @@ def overrides(raw: dict, n_rooms: int, onpolicy_rooms: list[str] | None = None) 
         if unknown:
             raise SystemExit(f"error: --onpolicy: {unknown} are not training rooms of the "
                              "larger configuration")
+        if onpolicy_model not in MODELS:
+            raise SystemExit(f"error: --onpolicy-model: {onpolicy_model!r} is not one of the "
+                             f"larger configuration's models ({', '.join(MODELS)})")
         out += ["~onpolicy.rounds", "+onpolicy.rounds={r1:r0}",
                 f"onpolicy.rooms=[{','.join(onpolicy_rooms)}]"]
-        recipe["explore.strategies"] = recipe["explore.strategies"][:-1] + f",{ONPOLICY}]"
+        if onpolicy_model != "CNN5D":  # the defaults' model and policies are CNN5D's
+            out += [f"onpolicy.model={onpolicy_model}",
+                    f"onpolicy.first_policies=[OracleDepth2,{onpolicy_model}]"]
+        recipe["explore.strategies"] = (recipe["explore.strategies"][:-1]
+                                        + f",{onpolicy_model}{ROUND}]")
     return out + [f"{k}={v}" for k, v in recipe.items()]
 
 
@@ -119,15 +132,17 @@ def check(overrides_: list[str]) -> None:
 
 
 MODELS = ("CNN2D", "CNN5D")
-ONPOLICY = "CNN5D@r1"
+ROUND = "@r1"
+ONPOLICY = tuple(f"{m}{ROUND}" for m in MODELS)
+"""The on-policy strategies an experiment may have explored (``--onpolicy-model``)."""
 EXPORT = ("eval/exploration/metrics.json", "eval/exploration/findings.md",
           "eval/exploration/coverage.png", "eval/exploration/final.png",
           "eval/exploration/trajectories.png", "eval/classification/metrics.json",
           "eval/classification/table.md", "metrics/dataset.json",
           *(f"models/{m}/{f}" for m in MODELS for f in ("metrics.json", "history.csv")))
 """The experiment's files copied into ``--out`` (same relative paths)."""
-EXPORT_ONPOLICY = tuple(f"models_onpolicy/{ONPOLICY.split('@')[1]}/{ONPOLICY.split('@')[0]}/{f}"
-                        for f in ("metrics.json", "history.csv"))
+EXPORT_ONPOLICY = tuple(f"models_onpolicy/{s.split('@')[1]}/{s.split('@')[0]}/{f}"
+                        for s in ONPOLICY for f in ("metrics.json", "history.csv"))
 """Copied too when the experiment ran an on-policy round (``--onpolicy``)."""
 
 
@@ -144,13 +159,13 @@ def experiment_commit(name: str, baseline: str) -> str:
 
 def summary(files: dict[str, bytes], wall_s: float | None) -> dict:
     """The targets' figures (issue 9's larger configuration) from the exported files
-    (``CNN5D@r1`` too when the experiment ran an on-policy round)."""
+    (``CNN5D@r1`` or ``CNN2D@r1`` too when the experiment ran an on-policy round)."""
     ex = json.loads(files["eval/exploration/metrics.json"])["strategies"]
     cl = json.loads(files["eval/classification/metrics.json"])
     od2 = ex["OracleDepth2"]
     out: dict = {"wall_s": wall_s, "runs_per_strategy": od2["runs"],
                  "n_train": {}, "strategies": {}}
-    for s in ("OracleDepth2", "BaseGain", "Random", *MODELS, ONPOLICY):
+    for s in ("OracleDepth2", "BaseGain", "Random", *MODELS, *ONPOLICY):
         if s not in ex:
             continue
         e = ex[s]
@@ -169,7 +184,7 @@ def summary(files: dict[str, bytes], wall_s: float | None) -> dict:
         out["n_train"][m] = tm["n_train"]
     out["targets_met"] = {m: out["strategies"][m]["final_over_od2"] >= 0.95
                           and out["strategies"][m]["auc_over_od2"] >= 0.95
-                          for m in (*MODELS, ONPOLICY) if m in out["strategies"]}
+                          for m in (*MODELS, *ONPOLICY) if m in out["strategies"]}
     return out
 
 
@@ -225,6 +240,8 @@ def main(argv=None) -> None:
     p.add_argument("--name", default="large", help="the experiment's name")
     p.add_argument("--onpolicy", nargs="+", default=None, metavar="ROOM",
                    help="one on-policy round in these training rooms (CNN5D@r1)")
+    p.add_argument("--onpolicy-model", default="CNN5D", choices=MODELS,
+                   help="--onpolicy: the model the round runs and trains (default CNN5D)")
     p.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE",
                    help="more -S overrides, applied last")
     p.add_argument("--dry", action="store_true", help="print and check; run nothing")
@@ -244,7 +261,7 @@ def main(argv=None) -> None:
     if args.rooms < 0:
         p.error("--rooms: must be >= 0")
     raw = yaml.safe_load((ROOT / "params.yaml").read_text())
-    sets = overrides(raw, args.rooms, args.onpolicy) + list(args.set)
+    sets = overrides(raw, args.rooms, args.onpolicy, args.onpolicy_model) + list(args.set)
     check(sets)
     cmd = ["dvc", "exp", "run", "--temp", "-n", args.name, *[a for o in sets for a in ("-S", o)]]
     print(" ".join(cmd), flush=True)

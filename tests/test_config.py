@@ -179,6 +179,16 @@ def test_large_configuration_with_an_onpolicy_round_loads_and_refuses_held_out_r
     assert params.explore.strategies[-1] == "CNN5D@r1"
     with pytest.raises(SystemExit, match="room_003"):
         large.overrides(raw, 2, ["room_000", "room_003"])
+    # --onpolicy-model CNN2D: CNN2D's round (its runs beside the expert's, CNN2D trained)
+    path = tmp_path / "cnn2d.yaml"
+    shutil.copy(ROOT / "params.yaml", path)
+    apply_overrides(str(path), large.overrides(raw, 2, ["room_000"], "CNN2D"))
+    params = load_params(path)
+    assert params.onpolicy.model == "CNN2D"
+    assert params.onpolicy.first_policies == ("OracleDepth2", "CNN2D")
+    assert params.explore.strategies[-1] == "CNN2D@r1"
+    with pytest.raises(SystemExit, match="--onpolicy-model"):
+        large.overrides(raw, 2, ["room_000"], "CNN4D")
 
 
 def test_large_summary_rates_the_models_against_the_oracle():
