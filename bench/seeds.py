@@ -24,6 +24,9 @@ pipeline does (``onpolicy_start``, then per round ``onpolicy``, ``dataset_onpoli
 training rooms, each later round the previous round's model's; the mix; the model
 trained on it at the same seed; replicate 0 with ``--reuse-0`` reuses the pipeline's
 ``models_onpolicy/``) and explores ``<onpolicy.model>@<round>`` beside the models.
+``--onpolicy-model M`` makes the rounds M's instead (``onpolicy.model: M``, round 1 the
+expert's and M's runs; replicate 0 runs them too, the pipeline's rounds being another
+model's), explored as ``M@<round>``.
 ``--variant NAME:KEY=VALUE[,KEY=VALUE...]`` (repeatable; e.g. ``soft:train.target=soft``)
 trains ``--variant-models`` with those ``train`` keys per seed of ``--variant-seeds`` and
 explores them under ``--variant-rules`` as the strategies ``<model>[NAME]``. A pair of
@@ -34,7 +37,8 @@ one line.
 
     .venv/bin/python bench/seeds.py [--models CNN2D CNN5D] [--seeds 0 1 2] [--reuse-0]
         [--revisits allow avoid] [--baselines OracleDepth2 BaseGain] [--jobs 2]
-        [--onpolicy] [--variant soft:train.target=soft] [--variant-models CNN5D]
+        [--onpolicy [--onpolicy-model CNN2D]] [--variant soft:train.target=soft]
+        [--variant-models CNN5D]
         [--variant-seeds 0 1 2] [--variant-rules allow] [--pairs A-B ...]
         [--report-from eval/seeds/runs_so_far.json] [--out eval/seeds]
 """
@@ -135,6 +139,9 @@ def main() -> None:
     ap.add_argument("--onpolicy", action="store_true",
                     help="also the on-policy rounds (onpolicy.rounds) per seed, explored as "
                     "<model>@<round>")
+    ap.add_argument("--onpolicy-model", default=None, metavar="MODEL",
+                    help="--onpolicy: this model's rounds instead of onpolicy.model's (its "
+                    "runs beside the expert's in round 1, it trained on the mixes)")
     ap.add_argument("--variant", action="append", default=[],
                     metavar="NAME:train.KEY=VALUE[,...]",
                     help="a training variant, explored as <model>[NAME] (repeatable)")
@@ -158,9 +165,13 @@ def main() -> None:
                          "--seeds)")
     t_start, load0 = time.perf_counter(), os.getloadavg()[0]
     seconds: dict[str, float] = {"train": 0.0, "onpolicy": 0.0, "explore": 0.0}
-    op_model = raw["onpolicy"]["model"]
+    op_model = args.onpolicy_model or raw["onpolicy"]["model"]
     if args.onpolicy and op_model not in args.models:
         raise SystemExit(f"--onpolicy: onpolicy.model {op_model} is not in --models")
+    # another model's rounds: its own runs in round 1, and never the pipeline's rounds
+    own_rounds = op_model == raw["onpolicy"]["model"]
+    op_sets = {} if own_rounds else {"onpolicy__model": op_model,
+                                     "onpolicy__first_policies": ["OracleDepth2", op_model]}
     # strictly loaded: each round names the one before it, so the order is the run order
     rounds = dict(load_params(ROOT / "params.yaml").onpolicy.rounds) if args.onpolicy else {}
     if args.onpolicy and not rounds:
@@ -182,6 +193,7 @@ def main() -> None:
                           train__models=list(args.models),
                           onpolicy__rounds=rounds or {"r1": "r0"},
                           onpolicy__first_policies=["OracleDepth2"],
+                          **{k: v for k, v in op_sets.items() if k == "onpolicy__model"},
                           explore__strategies=strategies, explore__revisits=rule,
                           explore__jobs=args.jobs, explore__ours=None)
         seconds["explore"] += stage(
@@ -203,7 +215,8 @@ def main() -> None:
         (tmp / "none").mkdir()
         for k in ([] if args.report_from else args.seeds):
             models_dir = ROOT / "models" if (k == 0 and args.reuse_0) else tmp / f"models_{k}"
-            first = {} if args.onpolicy else {"onpolicy__first_policies": ["OracleDepth2"]}
+            first = op_sets if args.onpolicy else {
+                "onpolicy__first_policies": ["OracleDepth2"]}
             common = dict(train__seed=k, train__models=list(args.models),
                           onpolicy__rounds=rounds or {"r1": "r0"}, onpolicy__jobs=args.jobs,
                           **first)
@@ -217,7 +230,7 @@ def main() -> None:
                           "far)", flush=True)
             op_dir = tmp / "none"
             if args.onpolicy:
-                if k == 0 and args.reuse_0:
+                if k == 0 and args.reuse_0 and own_rounds:
                     op_dir = ROOT / "models_onpolicy"
                 else:
                     op_dir = tmp / f"models_onpolicy_{k}"
