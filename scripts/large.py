@@ -160,10 +160,12 @@ def experiment_commit(name: str, baseline: str) -> str:
 def summary(files: dict[str, bytes], wall_s: float | None) -> dict:
     """The targets' figures (issue 9's larger configuration) from the exported files
     (``CNN5D@r1`` or ``CNN2D@r1`` too when the experiment ran an on-policy round)."""
-    ex = json.loads(files["eval/exploration/metrics.json"])["strategies"]
+    report = json.loads(files["eval/exploration/metrics.json"])
+    ex = report["strategies"]
     cl = json.loads(files["eval/classification/metrics.json"])
     od2 = ex["OracleDepth2"]
     out: dict = {"wall_s": wall_s, "runs_per_strategy": od2["runs"],
+                 "revisits": report.get("quality", {}).get("revisits", "allow"),
                  "n_train": {}, "strategies": {}}
     for s in ("OracleDepth2", "BaseGain", "Random", *MODELS, *ONPOLICY):
         if s not in ex:
@@ -192,7 +194,8 @@ def summary_markdown(sm: dict, name: str, commit: str) -> str:
     wall = "-" if sm["wall_s"] is None else f"{sm['wall_s'] / 60:.1f} min"
     lines = [f"# The larger configuration (`{name}`, experiment commit {commit[:7]})", "",
              f"Wall time {wall} on the machine that ran it; {sm['runs_per_strategy']} runs "
-             "per strategy on the held-out rooms (revisits allowed). Target: CNN2D and "
+             f"per strategy on the held-out rooms (`explore.revisits: "
+             f"{sm.get('revisits', 'allow')}`). Target: CNN2D and "
              "CNN5D each at least 0.95 of OracleDepth2's final coverage and of its AUC.", "",
              "| strategy | final coverage | / OD2 | AUC | / OD2 | revisit share | on-policy "
              "accuracy | test F1 | unseen F1 | epochs run (kept) | target |",

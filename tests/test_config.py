@@ -226,3 +226,4 @@ def test_large_summary_rates_the_models_against_the_oracle():
     md = large.summary_markdown({"name": "large", **sm}, "large", "0123456789")
     assert "| CNN2D |" in md and "| met |" in md and "| missed |" in md and "60.0 min" in md
     assert "| CNN5D@r1 |" in md and "| - | - | - | met |" in md
+    assert sm["revisits"] == "allow" and "`explore.revisits: allow`" in md  # no quality: allow
