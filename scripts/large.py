@@ -217,13 +217,14 @@ def summary_markdown(sm: dict, name: str, commit: str) -> str:
 def export(name: str, baseline: str, out_dir: Path, wall_s: float | None) -> dict:
     """Copy the experiment's EXPORT files into ``out_dir`` and write its summary."""
     import dvc.api
+    from dvc.exceptions import DvcException
 
     commit = experiment_commit(name, baseline)
     files = {f: dvc.api.read(f, repo=str(ROOT), rev=commit, mode="rb") for f in EXPORT}
     for f in EXPORT_ONPOLICY:
         try:
             files[f] = dvc.api.read(f, repo=str(ROOT), rev=commit, mode="rb")
-        except FileNotFoundError:  # no on-policy round
+        except (FileNotFoundError, DvcException):  # no round (dvc: PathMissingError)
             pass
     for rel, data in files.items():
         path = out_dir / rel
