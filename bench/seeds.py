@@ -170,8 +170,9 @@ def main() -> None:
         raise SystemExit(f"--onpolicy: onpolicy.model {op_model} is not in --models")
     # another model's rounds: its own runs in round 1, and never the pipeline's rounds
     own_rounds = op_model == raw["onpolicy"]["model"]
-    op_sets = {} if own_rounds else {"onpolicy__model": op_model,
-                                     "onpolicy__first_policies": ["OracleDepth2", op_model]}
+    op_sets = {} if own_rounds else {  # params.yaml's <model>@<round> would be refused
+        "onpolicy__model": op_model, "onpolicy__first_policies": ["OracleDepth2", op_model],
+        "explore__strategies": [s for s in raw["explore"]["strategies"] if "@" not in s]}
     # strictly loaded: each round names the one before it, so the order is the run order
     rounds = dict(load_params(ROOT / "params.yaml").onpolicy.rounds) if args.onpolicy else {}
     if args.onpolicy and not rounds:
