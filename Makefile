@@ -4,6 +4,8 @@
 #              reproduced default run, run them N at a time, write eval/ablations/
 # make large : the larger configuration (20 more training rooms, CNN2D and CNN5D trained
 #              until the validation loss stops improving) as one DVC experiment
+# make large-onpolicy : the same with one on-policy round (CNN5D@r1; README "The larger
+#              configuration"); after make large only the round and what follows run
 PYTHON ?= python3
 JOBS   ?= 1
 VENV   := .venv
@@ -12,7 +14,7 @@ STAMP  := $(VENV)/.installed
 export NUMBA_THREADING_LAYER := omp
 export PATH := $(CURDIR)/$(BIN):$(PATH)
 
-.PHONY: repro test lint venv system-deps bench ablations large clean-venv
+.PHONY: repro test lint venv system-deps bench ablations large large-onpolicy clean-venv
 
 repro: venv
 	dvc repro
@@ -26,6 +28,11 @@ ablations: venv
 
 large: venv
 	$(BIN)/python scripts/large.py
+
+LARGE_ONPOLICY_ROOMS := room_000 room_001 room_002 room_100 room_101 room_107 room_110
+large-onpolicy: venv
+	$(BIN)/python scripts/large.py --name large-op --out eval/large_onpolicy \
+	  --onpolicy $(LARGE_ONPOLICY_ROOMS)
 
 lint: venv
 	$(BIN)/ruff check --no-cache .
