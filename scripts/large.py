@@ -112,7 +112,7 @@ def overrides(raw: dict, n_rooms: int, onpolicy_rooms: list[str] | None = None,
                              f"larger configuration's models ({', '.join(MODELS)})")
         out += ["~onpolicy.rounds", "+onpolicy.rounds={r1:r0}",
                 f"onpolicy.rooms=[{','.join(onpolicy_rooms)}]"]
-        if onpolicy_model != "CNN5D":  # the defaults' model and policies are CNN5D's
+        if onpolicy_model != raw["onpolicy"]["model"]:  # its own runs beside the expert's
             out += [f"onpolicy.model={onpolicy_model}",
                     f"onpolicy.first_policies=[OracleDepth2,{onpolicy_model}]"]
         recipe["explore.strategies"] = (recipe["explore.strategies"][:-1]
