@@ -194,7 +194,7 @@ def main() -> None:
                           train__models=list(args.models),
                           onpolicy__rounds=rounds or {"r1": "r0"},
                           onpolicy__first_policies=["OracleDepth2"],
-                          **{k: v for k, v in op_sets.items() if k == "onpolicy__model"},
+                          onpolicy__model=op_model,
                           explore__strategies=strategies, explore__revisits=rule,
                           explore__jobs=args.jobs, explore__ours=None)
         seconds["explore"] += stage(

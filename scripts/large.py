@@ -116,7 +116,7 @@ def overrides(raw: dict, n_rooms: int, onpolicy_rooms: list[str] | None = None,
             out += [f"onpolicy.model={onpolicy_model}",
                     f"onpolicy.first_policies=[OracleDepth2,{onpolicy_model}]"]
         recipe["explore.strategies"] = (recipe["explore.strategies"][:-1]
-                                        + f",{onpolicy_model}{ROUND}]")
+                                        + f",{onpolicy_model}@{ROUND}]")
     return out + [f"{k}={v}" for k, v in recipe.items()]
 
 
@@ -132,8 +132,8 @@ def check(overrides_: list[str]) -> None:
 
 
 MODELS = ("CNN2D", "CNN5D")
-ROUND = "@r1"
-ONPOLICY = tuple(f"{m}{ROUND}" for m in MODELS)
+ROUND = "r1"
+ONPOLICY = tuple(f"{m}@{ROUND}" for m in MODELS)
 """The on-policy strategies an experiment may have explored (``--onpolicy-model``)."""
 EXPORT = ("eval/exploration/metrics.json", "eval/exploration/findings.md",
           "eval/exploration/coverage.png", "eval/exploration/final.png",
@@ -141,8 +141,8 @@ EXPORT = ("eval/exploration/metrics.json", "eval/exploration/findings.md",
           "eval/classification/table.md", "metrics/dataset.json",
           *(f"models/{m}/{f}" for m in MODELS for f in ("metrics.json", "history.csv")))
 """The experiment's files copied into ``--out`` (same relative paths)."""
-EXPORT_ONPOLICY = tuple(f"models_onpolicy/{s.split('@')[1]}/{s.split('@')[0]}/{f}"
-                        for s in ONPOLICY for f in ("metrics.json", "history.csv"))
+EXPORT_ONPOLICY = tuple(f"models_onpolicy/{ROUND}/{m}/{f}"
+                        for m in MODELS for f in ("metrics.json", "history.csv"))
 """Copied too when the experiment ran an on-policy round (``--onpolicy``)."""
 
 
@@ -195,7 +195,7 @@ def summary_markdown(sm: dict, name: str, commit: str) -> str:
     lines = [f"# The larger configuration (`{name}`, experiment commit {commit[:7]})", "",
              f"Wall time {wall} on the machine that ran it; {sm['runs_per_strategy']} runs "
              f"per strategy on the held-out rooms (`explore.revisits: "
-             f"{sm.get('revisits', 'allow')}`). Target: CNN2D and "
+             f"{sm['revisits']}`). Target: CNN2D and "
              "CNN5D each at least 0.95 of OracleDepth2's final coverage and of its AUC.", "",
              "| strategy | final coverage | / OD2 | AUC | / OD2 | revisit share | on-policy "
              "accuracy | test F1 | unseen F1 | epochs run (kept) | target |",
@@ -217,14 +217,14 @@ def summary_markdown(sm: dict, name: str, commit: str) -> str:
 def export(name: str, baseline: str, out_dir: Path, wall_s: float | None) -> dict:
     """Copy the experiment's EXPORT files into ``out_dir`` and write its summary."""
     import dvc.api
-    from dvc.exceptions import DvcException
+    from dvc.exceptions import PathMissingError
 
     commit = experiment_commit(name, baseline)
     files = {f: dvc.api.read(f, repo=str(ROOT), rev=commit, mode="rb") for f in EXPORT}
     for f in EXPORT_ONPOLICY:
         try:
             files[f] = dvc.api.read(f, repo=str(ROOT), rev=commit, mode="rb")
-        except (FileNotFoundError, DvcException):  # no round (dvc: PathMissingError)
+        except (FileNotFoundError, PathMissingError):  # no round, or another model's
             pass
     for rel, data in files.items():
         path = out_dir / rel
