@@ -202,7 +202,9 @@ stages:
   train:
     foreach: ${train.models}
     do:
-      cmd: python -m stages.train --model ${item} --dataset data/dataset --out models/${item}
+      cmd: >-
+        python -m stages.train --model ${item} --dataset data/dataset --out models/${item}
+        --metrics metrics/train/${item}
       deps:
         - data/dataset/train
         - data/dataset/val
@@ -251,6 +253,11 @@ stages:
         - samples.input_size
       outs:
         - models/${item}
+        - metrics/train/${item}/history.csv:
+            cache: false
+      metrics:
+        - metrics/train/${item}/metrics.json:
+            cache: false
 
   # On-policy samples (README "On-policy samples"): r0 = the paper-recipe models, then per
   # round of onpolicy.rounds (unrolled: each names the round before it) the runs, the
@@ -394,7 +401,7 @@ stages:
     do:
       cmd: >-
         python -m stages.train_onpolicy --round ${key} --dataset data/dataset_onpolicy/${key}
-        --out models_onpolicy/${key}
+        --out models_onpolicy/${key} --metrics metrics/train_onpolicy/${key}
       deps:
         - data/dataset_onpolicy/${key}/train
         - data/dataset_onpolicy/${key}/val
@@ -444,6 +451,11 @@ stages:
         - onpolicy.model
       outs:
         - models_onpolicy/${key}
+        - metrics/train_onpolicy/${key}/history.csv:
+            cache: false
+      metrics:
+        - metrics/train_onpolicy/${key}/metrics.json:
+            cache: false
 
   evaluate:
     cmd: >-
@@ -596,32 +608,26 @@ stages:
       - eval/comparison/metrics.json:
           cache: false
 
-# Training curves (dvc plots show) and best-epoch metrics (dvc metrics show) of the CNNs.
-metrics:
-  - models/CNNDepth/metrics.json
-  - models/CNNUtility/metrics.json
-  - models/CNN2D/metrics.json
-  - models/CNN2DScaled/metrics.json
-  - models/CNN4D/metrics.json
-  - models/CNN5D/metrics.json
+# Training curves (dvc plots show) of the CNNs; their best-epoch metrics are the train
+# stages' metrics (metrics/train/<model>/metrics.json, tracked in git: dvc metrics show).
 plots:
   - training_accuracy:
       title: Training and validation accuracy per epoch
       x: epoch
       y:
-        models/CNNDepth/history.csv: [train_acc, val_acc]
-        models/CNNUtility/history.csv: [train_acc, val_acc]
-        models/CNN2D/history.csv: [train_acc, val_acc]
-        models/CNN2DScaled/history.csv: [train_acc, val_acc]
-        models/CNN4D/history.csv: [train_acc, val_acc]
-        models/CNN5D/history.csv: [train_acc, val_acc]
+        metrics/train/CNNDepth/history.csv: [train_acc, val_acc]
+        metrics/train/CNNUtility/history.csv: [train_acc, val_acc]
+        metrics/train/CNN2D/history.csv: [train_acc, val_acc]
+        metrics/train/CNN2DScaled/history.csv: [train_acc, val_acc]
+        metrics/train/CNN4D/history.csv: [train_acc, val_acc]
+        metrics/train/CNN5D/history.csv: [train_acc, val_acc]
   - training_loss:
       title: Training and validation loss per epoch
       x: epoch
       y:
-        models/CNNDepth/history.csv: [train_loss, val_loss]
-        models/CNNUtility/history.csv: [train_loss, val_loss]
-        models/CNN2D/history.csv: [train_loss, val_loss]
-        models/CNN2DScaled/history.csv: [train_loss, val_loss]
-        models/CNN4D/history.csv: [train_loss, val_loss]
-        models/CNN5D/history.csv: [train_loss, val_loss]
+        metrics/train/CNNDepth/history.csv: [train_loss, val_loss]
+        metrics/train/CNNUtility/history.csv: [train_loss, val_loss]
+        metrics/train/CNN2D/history.csv: [train_loss, val_loss]
+        metrics/train/CNN2DScaled/history.csv: [train_loss, val_loss]
+        metrics/train/CNN4D/history.csv: [train_loss, val_loss]
+        metrics/train/CNN5D/history.csv: [train_loss, val_loss]

@@ -212,6 +212,15 @@ def write_history(path: Path, rows: list[dict]) -> None:
         tmp.write_text(buf.getvalue())
 
 
+def copy_metrics(model_dir: str | Path, dest: str | Path) -> None:
+    """Copy a trained (or skipped) model's ``metrics.json`` and ``history.csv`` into the
+    folder ``dest``, atomically: the small files git tracks (``cache: false``) so that
+    ``dvc metrics diff`` and ``dvc exp show`` compare them."""
+    for name in (METRICS_FILE, HISTORY_FILE):
+        with atomic_path(Path(dest) / name) as tmp:
+            tmp.write_bytes((Path(model_dir) / name).read_bytes())
+
+
 def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainConfig,
                 out_dir: str | Path, seed: int, progress: bool = True,
                 data_settings: dict | None = None) -> dict:

@@ -14,9 +14,11 @@ from nbv.config_data import ConfigError  # noqa: E402
 
 
 def stage_args(description: str, argv=None, load: Callable[[str], Any] | None = None,
+               optional: dict[str, str] | None = None,
                **options: str) -> tuple[argparse.Namespace, Any]:
     """Parse ``--params`` (default params.yaml) and one required ``--<name>`` option per
-    keyword (``out="output folder"``: ``--out``, its help text), then load the
+    keyword (``out="output folder"``: ``--out``, its help text) and one optional
+    ``--<name>`` (default None) per entry of ``optional``, then load the
     parameters with ``load`` (``nbv.config_data.load_data_params`` for the data stages,
     ``nbv.config.load_params`` for the others; None: a stage that reads none), exiting
     with the error (naming the key) when they are invalid.
@@ -27,6 +29,8 @@ def stage_args(description: str, argv=None, load: Callable[[str], Any] | None = 
     p.add_argument("--params", default="params.yaml", help="parameter file (default: params.yaml)")
     for name, help_text in options.items():
         p.add_argument("--" + name.replace("_", "-"), required=True, help=help_text)
+    for name, help_text in (optional or {}).items():
+        p.add_argument("--" + name.replace("_", "-"), default=None, help=help_text)
     args = p.parse_args(argv)
     if load is None:
         return args, None

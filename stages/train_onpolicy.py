@@ -1,7 +1,8 @@
 """DVC stage ``train_onpolicy@<round>``: ``onpolicy.model`` trained on the round's mixed
 dataset with the ``train`` section's recipe and the same seed as the paper-recipe model
 of that name -> ``<out>/<model>/`` (model.pt, history.csv, metrics.json): the policy of
-the next round, and the on-policy model to compare with ``models/<model>``."""
+the next round, and the on-policy model to compare with ``models/<model>``; metrics.json
+and history.csv are copied into ``--metrics`` when given (tracked in git)."""
 
 from __future__ import annotations
 
@@ -12,12 +13,14 @@ from nbv.checkpoint import model_seed
 from nbv.config import load_params
 from nbv.inputs import open_split
 from nbv.io import atomic_dir
-from nbv.train import train_model
+from nbv.train import copy_metrics, train_model
 from stages._common import exit_on, stage_args
 
 
 def main(argv=None) -> None:
     args, params = stage_args(__doc__, argv, load_params,
+                              optional={"metrics": "folder for copies of metrics.json "
+                                                   "and history.csv (tracked in git)"},
                               round="round name (a key of onpolicy.rounds)",
                               dataset="the round's mixed dataset folder (train/, val/)",
                               out="output folder of the round's models")
@@ -36,6 +39,8 @@ def main(argv=None) -> None:
         with atomic_dir(args.out) as tmp:
             seed = model_seed(params.base.seed, model, cfg.seed)
             m = train_model(model, train, val, cfg, tmp / model, seed, data_settings=settings)
+        if args.metrics:
+            copy_metrics(f"{args.out}/{model}", args.metrics)
     print(f"{model} ({args.round}): best epoch {m['best_epoch']}/{m['epochs']}, val acc "
           f"{m['val_acc']:.3f} ({m['n_train']} train / {m['n_val']} val samples, "
           f"{m['train_samples_per_s']:.0f} samples/s, {m['seconds']:.0f} s) -> {args.out}")
