@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 
 os.environ.setdefault("NUMBA_THREADING_LAYER", "omp")
@@ -110,3 +111,17 @@ def rng_pose(rng: np.random.Generator) -> np.ndarray:
     T[:3, :3] = outward_rotations((d / np.linalg.norm(d))[None])[0]
     T[:3, 3] = [rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(1.2, 1.8)]
     return T
+
+
+# The figure a refusal for a centre inside geometry gives: the share of the probe's rays
+# that hit back faces, which ray casting decides in floating point at the solid's edges
+# and seams, so that it differs between CPUs (95% to 100% seen for a closed solid).
+BACKFACE_SHARE = re.compile(r"\(inside-geometry test: (\d+)% of rays from it hit back faces")
+
+
+def assert_mostly_back_faces(message: str) -> None:
+    """The refusal's back-face share, read from ``message``, is that of a centre inside a
+    closed solid (at least 80%, far above the 50% the test allows): a range, not the
+    figure of one CPU."""
+    share = int(BACKFACE_SHARE.search(message).group(1))
+    assert 80 <= share <= 100, message

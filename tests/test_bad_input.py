@@ -9,6 +9,7 @@ written (a byte the format does not use), never other data.
 
 from __future__ import annotations
 
+import re
 import zipfile
 
 import h5py
@@ -24,7 +25,7 @@ from nbv.scenes import SceneError, build_scene, load_mesh_file, validate_centre
 from nbv.shards import ShardError, read_shard
 from nbv.views import make_view_graph
 
-from .conftest import box_room, mesh_params, write_params
+from .conftest import BACKFACE_SHARE, assert_mostly_back_faces, box_room, mesh_params, write_params
 from .fixtures_samples import build_small_dataset, synthetic_depth, write_room_samples
 
 SWEEP = 120  # byte positions flipped per file
@@ -220,7 +221,7 @@ MESH_REFUSALS = {
     "centre too close": (box_room, {"centre_m": [1.8, 0.0, 1.5]}, [
         "(clearance test)", "has 0.200 m clearance", "change scenes.mesh_rooms.r.centre_m"]),
     "centre inside geometry": (lambda: _room_with(_wardrobe()), {"centre_m": [0.5, 0.5, 1.5]}, [
-        "(inside-geometry test: 95% of rays from it hit back faces",
+        BACKFACE_SHARE,
         "change scenes.mesh_rooms.r.centre_m", "scenes.mesh_rooms.r.winding"]),
     "no room found": (_floor_and_one_wall, {}, [
         "3600 have a surface below (floor test)", "3600 are not inside geometry",
@@ -245,7 +246,10 @@ def test_mesh_room_refusal_names_the_test_its_figure_and_the_key(case, tmp_path)
         build_scene("r", p)
     message = str(info.value)
     assert message.startswith(str(path)), message
-    assert all(part in message for part in parts), message
+    assert all(part.search(message) if isinstance(part, re.Pattern) else part in message
+               for part in parts), message
+    if BACKFACE_SHARE in parts:
+        assert_mostly_back_faces(message)
 
 
 def test_bad_params_name_the_file_and_key(tmp_path):

@@ -9,7 +9,7 @@ import trimesh
 
 from nbv.scenes import SceneError, build_scene, winding_vote
 
-from .conftest import box_room, mesh_params
+from .conftest import assert_mostly_back_faces, box_room, mesh_params
 
 MIXED_SEEDS = (3, 5, 13, 16)  # draws of the 10% reversed faces
 
@@ -140,8 +140,8 @@ def test_centre_inside_a_closed_cabinet_is_refused_in_both_windings(tmp_path):
         with pytest.raises(SceneError) as info:
             build_scene("cab", p)
         message = str(info.value)
-        assert "is inside geometry (inside-geometry test: 100% of rays from it hit back faces" \
-            in message, (kind, message)
+        assert "is inside geometry (inside-geometry test: " in message, (kind, message)
+        assert_mostly_back_faces(message)  # a range: the share differs between CPUs
         assert "change scenes.mesh_rooms.cab.centre_m" in message
     # what made the reversed copy's refusal: its faces were flipped back first
     _, p = mesh_params(tmp_path, {"cab": {"path": str(paths["reversed"]), "centre_m": inside,

@@ -41,9 +41,8 @@ def tiny_params(raw: dict, models=MODELS, strategies=STRATEGIES) -> dict:
                              "cx": 38.77, "cy": 33.18}
     raw["base"]["sphere"].update(subdivisions=1, neighbour_radius_m=0.15)
     raw["rooms"] = ["room_000", "morse"]
-    # test_ablations pins this project's bytes at the design defaults (MAIN_HASHES), made
-    # with Open3D's depth; pyrender's (the default backend) differs in the last 0.1 mm step
-    # of a few percent of pixels (README "Render backends")
+    # Open3D's ray-cast depth: the faster of the two backends at this size (pyrender, the
+    # default, differs from it in the last 0.1 mm step of a few percent of pixels)
     raw["render"]["backend"] = "open3d"
     raw["scenes"]["procedural_rooms"] = {"room_000": {"seed": 0, "shape": "rect"}}
     raw["dataset"]["train_rooms"] = ["room_000"]
