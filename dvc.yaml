@@ -8,14 +8,14 @@ stages:
       deps:
         - stages/_common.py
         - stages/scenes.py
-        - nbv/camera.py
-        - nbv/config_data.py
-        - nbv/io.py
-        - nbv/procedural.py
-        - nbv/render.py
-        - nbv/runner.py
-        - nbv/scenefile.py
-        - nbv/scenes.py
+        - nbv/common/camera.py
+        - nbv/common/config_data.py
+        - nbv/common/io.py
+        - nbv/common/runner.py
+        - nbv/scenes/build.py
+        - nbv/scenes/procedural.py
+        - nbv/scenes/render.py
+        - nbv/scenes/scenefile.py
       params:
         - base.seed
         - base.sphere
@@ -35,14 +35,14 @@ stages:
         - ${item.path}
         - stages/_common.py
         - stages/scenes.py
-        - nbv/camera.py
-        - nbv/config_data.py
-        - nbv/io.py
-        - nbv/procedural.py
-        - nbv/render.py
-        - nbv/runner.py
-        - nbv/scenefile.py
-        - nbv/scenes.py
+        - nbv/common/camera.py
+        - nbv/common/config_data.py
+        - nbv/common/io.py
+        - nbv/common/runner.py
+        - nbv/scenes/build.py
+        - nbv/scenes/procedural.py
+        - nbv/scenes/render.py
+        - nbv/scenes/scenefile.py
       params:
         - base.sphere
         - base.depth_min_m
@@ -60,17 +60,17 @@ stages:
         - ${item.path}
         - stages/_common.py
         - stages/houses.py
-        - nbv/camera.py
-        - nbv/config_data.py
-        - nbv/houses.py
-        - nbv/io.py
-        - nbv/names.py
-        - nbv/procedural.py
-        - nbv/render.py
-        - nbv/runner.py
-        - nbv/scenefile.py
-        - nbv/scenes.py
-        - nbv/viz.py
+        - nbv/app/viz.py
+        - nbv/common/camera.py
+        - nbv/common/config_data.py
+        - nbv/common/io.py
+        - nbv/common/names.py
+        - nbv/common/runner.py
+        - nbv/scenes/build.py
+        - nbv/scenes/houses.py
+        - nbv/scenes/procedural.py
+        - nbv/scenes/render.py
+        - nbv/scenes/scenefile.py
       params:
         - base.sphere
         - base.depth_min_m
@@ -88,15 +88,15 @@ stages:
         - data/houses/${item.house}
         - stages/_common.py
         - stages/house_room.py
-        - nbv/camera.py
-        - nbv/config_data.py
-        - nbv/houses.py
-        - nbv/io.py
-        - nbv/procedural.py
-        - nbv/render.py
-        - nbv/runner.py
-        - nbv/scenefile.py
-        - nbv/scenes.py
+        - nbv/common/camera.py
+        - nbv/common/config_data.py
+        - nbv/common/io.py
+        - nbv/common/runner.py
+        - nbv/scenes/build.py
+        - nbv/scenes/houses.py
+        - nbv/scenes/procedural.py
+        - nbv/scenes/render.py
+        - nbv/scenes/scenefile.py
       params:
         - base.sphere
         - base.depth_min_m
@@ -114,14 +114,14 @@ stages:
         - data/scenes/${item}
         - stages/_common.py
         - stages/render.py
-        - nbv/camera.py
-        - nbv/config_data.py
-        - nbv/frames.py
-        - nbv/io.py
-        - nbv/render.py
-        - nbv/runner.py
-        - nbv/scenefile.py
-        - nbv/views.py
+        - nbv/common/camera.py
+        - nbv/common/config_data.py
+        - nbv/common/io.py
+        - nbv/common/runner.py
+        - nbv/scenes/frames.py
+        - nbv/scenes/render.py
+        - nbv/scenes/scenefile.py
+        - nbv/scenes/views.py
       params:
         - base.camera
         - base.sphere
@@ -142,21 +142,21 @@ stages:
         - data/renders/${item}
         - stages/_common.py
         - stages/samples.py
-        - nbv/camera.py
-        - nbv/config_data.py
-        - nbv/design.py
-        - nbv/frames.py
-        - nbv/io.py
-        - nbv/names.py
-        - nbv/oracle.py
-        - nbv/room_volume.py
-        - nbv/runner.py
-        - nbv/samplefile.py
-        - nbv/samples.py
-        - nbv/scenefile.py
-        - nbv/utility.py
-        - nbv/views.py
-        - nbv/volume.py
+        - nbv/common/camera.py
+        - nbv/common/config_data.py
+        - nbv/common/design.py
+        - nbv/common/io.py
+        - nbv/common/names.py
+        - nbv/common/runner.py
+        - nbv/history/oracle.py
+        - nbv/history/room_volume.py
+        - nbv/history/samplefile.py
+        - nbv/history/samples.py
+        - nbv/history/utility.py
+        - nbv/history/volume.py
+        - nbv/scenes/frames.py
+        - nbv/scenes/scenefile.py
+        - nbv/scenes/views.py
       params:
         - base.seed
         - base.voxel_size_m
@@ -172,18 +172,17 @@ stages:
       - data/samples
       - stages/_common.py
       - stages/dataset.py
-      - nbv/camera.py
-      - nbv/config.py
-      - nbv/config_data.py
-      - nbv/dataset.py
-      - nbv/design.py
-      - nbv/io.py
-      - nbv/names.py
-      - nbv/onpolicyfile.py
-      - nbv/samplefile.py
-      - nbv/shards.py
-      - nbv/utility.py
-      - nbv/volume.py
+      - nbv/common/camera.py
+      - nbv/common/config.py
+      - nbv/common/config_data.py
+      - nbv/common/design.py
+      - nbv/common/io.py
+      - nbv/common/names.py
+      - nbv/history/samplefile.py
+      - nbv/history/utility.py
+      - nbv/history/volume.py
+      - nbv/learn/dataset.py
+      - nbv/learn/shards.py
     params:
       - base.seed
       - base.depth_max_m
@@ -210,21 +209,21 @@ stages:
         - data/dataset/val
         - stages/_common.py
         - stages/train.py
-        - nbv/camera.py
-        - nbv/checkpoint.py
-        - nbv/config.py
-        - nbv/config_data.py
-        - nbv/design.py
-        - nbv/inputs.py
-        - nbv/io.py
-        - nbv/names.py
-        - nbv/nets.py
-        - nbv/resnet.py
-        - nbv/samplefile.py
-        - nbv/shards.py
-        - nbv/train.py
-        - nbv/utility.py
-        - nbv/volume.py
+        - nbv/common/camera.py
+        - nbv/common/config.py
+        - nbv/common/config_data.py
+        - nbv/common/design.py
+        - nbv/common/io.py
+        - nbv/common/names.py
+        - nbv/history/samplefile.py
+        - nbv/history/utility.py
+        - nbv/history/volume.py
+        - nbv/learn/checkpoint.py
+        - nbv/learn/inputs.py
+        - nbv/learn/nets.py
+        - nbv/learn/resnet.py
+        - nbv/learn/shards.py
+        - nbv/learn/train.py
       params:
         - base.seed
         - base.depth_max_m
@@ -270,16 +269,16 @@ stages:
       - models
       - stages/_common.py
       - stages/onpolicy_start.py
-      - nbv/camera.py
-      - nbv/config.py
-      - nbv/config_data.py
-      - nbv/design.py
-      - nbv/io.py
-      - nbv/names.py
-      - nbv/onpolicyfile.py
-      - nbv/samplefile.py
-      - nbv/utility.py
-      - nbv/volume.py
+      - nbv/common/camera.py
+      - nbv/common/config.py
+      - nbv/common/config_data.py
+      - nbv/common/design.py
+      - nbv/common/io.py
+      - nbv/common/names.py
+      - nbv/history/samplefile.py
+      - nbv/history/utility.py
+      - nbv/history/volume.py
+      - nbv/learn/onpolicyfile.py
     params:
       - onpolicy.first_policies
     outs:
@@ -301,32 +300,32 @@ stages:
         - data/samples
         - stages/_common.py
         - stages/onpolicy.py
-        - nbv/camera.py
-        - nbv/checkpoint.py
-        - nbv/config.py
-        - nbv/config_data.py
-        - nbv/design.py
-        - nbv/explore.py
-        - nbv/explore_room.py
-        - nbv/frames.py
-        - nbv/inputs.py
-        - nbv/io.py
-        - nbv/names.py
-        - nbv/nets.py
-        - nbv/onpolicy.py
-        - nbv/onpolicyfile.py
-        - nbv/oracle.py
-        - nbv/resnet.py
-        - nbv/room_volume.py
-        - nbv/runner.py
-        - nbv/samplefile.py
-        - nbv/samples.py
-        - nbv/scenefile.py
-        - nbv/shards.py
-        - nbv/strategies.py
-        - nbv/utility.py
-        - nbv/views.py
-        - nbv/volume.py
+        - nbv/common/camera.py
+        - nbv/common/config.py
+        - nbv/common/config_data.py
+        - nbv/common/design.py
+        - nbv/common/io.py
+        - nbv/common/names.py
+        - nbv/common/runner.py
+        - nbv/explore/onpolicy.py
+        - nbv/explore/room.py
+        - nbv/explore/simulate.py
+        - nbv/explore/strategies.py
+        - nbv/history/oracle.py
+        - nbv/history/room_volume.py
+        - nbv/history/samplefile.py
+        - nbv/history/samples.py
+        - nbv/history/utility.py
+        - nbv/history/volume.py
+        - nbv/learn/checkpoint.py
+        - nbv/learn/inputs.py
+        - nbv/learn/nets.py
+        - nbv/learn/onpolicyfile.py
+        - nbv/learn/resnet.py
+        - nbv/learn/shards.py
+        - nbv/scenes/frames.py
+        - nbv/scenes/scenefile.py
+        - nbv/scenes/views.py
       params:
         - base
         - samples.pixel_stride
@@ -367,18 +366,19 @@ stages:
         - data/onpolicy/${key}
         - stages/_common.py
         - stages/dataset_onpolicy.py
-        - nbv/camera.py
-        - nbv/config.py
-        - nbv/config_data.py
-        - nbv/dataset.py
-        - nbv/design.py
-        - nbv/io.py
-        - nbv/names.py
-        - nbv/onpolicyfile.py
-        - nbv/samplefile.py
-        - nbv/shards.py
-        - nbv/utility.py
-        - nbv/volume.py
+        - nbv/common/camera.py
+        - nbv/common/config.py
+        - nbv/common/config_data.py
+        - nbv/common/design.py
+        - nbv/common/io.py
+        - nbv/common/names.py
+        - nbv/history/samplefile.py
+        - nbv/history/utility.py
+        - nbv/history/volume.py
+        - nbv/learn/dataset.py
+        - nbv/learn/mix.py
+        - nbv/learn/onpolicyfile.py
+        - nbv/learn/shards.py
       params:
         - base.seed
         - base.depth_max_m
@@ -407,21 +407,21 @@ stages:
         - data/dataset_onpolicy/${key}/val
         - stages/_common.py
         - stages/train_onpolicy.py
-        - nbv/camera.py
-        - nbv/checkpoint.py
-        - nbv/config.py
-        - nbv/config_data.py
-        - nbv/design.py
-        - nbv/inputs.py
-        - nbv/io.py
-        - nbv/names.py
-        - nbv/nets.py
-        - nbv/resnet.py
-        - nbv/samplefile.py
-        - nbv/shards.py
-        - nbv/train.py
-        - nbv/utility.py
-        - nbv/volume.py
+        - nbv/common/camera.py
+        - nbv/common/config.py
+        - nbv/common/config_data.py
+        - nbv/common/design.py
+        - nbv/common/io.py
+        - nbv/common/names.py
+        - nbv/history/samplefile.py
+        - nbv/history/utility.py
+        - nbv/history/volume.py
+        - nbv/learn/checkpoint.py
+        - nbv/learn/inputs.py
+        - nbv/learn/nets.py
+        - nbv/learn/resnet.py
+        - nbv/learn/shards.py
+        - nbv/learn/train.py
       params:
         - base.seed
         - base.depth_max_m
@@ -468,23 +468,22 @@ stages:
       - data/samples
       - stages/_common.py
       - stages/evaluate.py
-      - nbv/camera.py
-      - nbv/checkpoint.py
-      - nbv/config.py
-      - nbv/config_data.py
-      - nbv/dataset.py
-      - nbv/design.py
-      - nbv/evaluate.py
-      - nbv/inputs.py
-      - nbv/io.py
-      - nbv/names.py
-      - nbv/nets.py
-      - nbv/onpolicyfile.py
-      - nbv/resnet.py
-      - nbv/samplefile.py
-      - nbv/shards.py
-      - nbv/utility.py
-      - nbv/volume.py
+      - nbv/common/camera.py
+      - nbv/common/config.py
+      - nbv/common/config_data.py
+      - nbv/common/design.py
+      - nbv/common/io.py
+      - nbv/common/names.py
+      - nbv/history/samplefile.py
+      - nbv/history/utility.py
+      - nbv/history/volume.py
+      - nbv/learn/checkpoint.py
+      - nbv/learn/dataset.py
+      - nbv/learn/evaluate.py
+      - nbv/learn/inputs.py
+      - nbv/learn/nets.py
+      - nbv/learn/resnet.py
+      - nbv/learn/shards.py
     params:
       - base.seed
       - base.depth_max_m
@@ -520,31 +519,31 @@ stages:
       - models_onpolicy
       - stages/_common.py
       - stages/explore.py
-      - nbv/camera.py
-      - nbv/checkpoint.py
-      - nbv/config.py
-      - nbv/config_data.py
-      - nbv/design.py
-      - nbv/explore.py
-      - nbv/explore_report.py
-      - nbv/explore_room.py
-      - nbv/frames.py
-      - nbv/inputs.py
-      - nbv/io.py
-      - nbv/names.py
-      - nbv/nets.py
-      - nbv/oracle.py
-      - nbv/resnet.py
-      - nbv/room_volume.py
-      - nbv/runner.py
-      - nbv/samplefile.py
-      - nbv/samples.py
-      - nbv/scenefile.py
-      - nbv/shards.py
-      - nbv/strategies.py
-      - nbv/utility.py
-      - nbv/views.py
-      - nbv/volume.py
+      - nbv/common/camera.py
+      - nbv/common/config.py
+      - nbv/common/config_data.py
+      - nbv/common/design.py
+      - nbv/common/io.py
+      - nbv/common/names.py
+      - nbv/common/runner.py
+      - nbv/explore/analysis.py
+      - nbv/explore/room.py
+      - nbv/explore/simulate.py
+      - nbv/explore/strategies.py
+      - nbv/history/oracle.py
+      - nbv/history/room_volume.py
+      - nbv/history/samplefile.py
+      - nbv/history/samples.py
+      - nbv/history/utility.py
+      - nbv/history/volume.py
+      - nbv/learn/checkpoint.py
+      - nbv/learn/inputs.py
+      - nbv/learn/nets.py
+      - nbv/learn/resnet.py
+      - nbv/learn/shards.py
+      - nbv/scenes/frames.py
+      - nbv/scenes/scenefile.py
+      - nbv/scenes/views.py
     params:
       - base
       - samples.pixel_stride
@@ -597,10 +596,10 @@ stages:
       - eval/exploration/metrics.json
       - stages/_common.py
       - stages/compare.py
-      - nbv/camera.py
-      - nbv/compare.py
-      - nbv/config_data.py
-      - nbv/io.py
+      - nbv/common/camera.py
+      - nbv/common/config_data.py
+      - nbv/common/io.py
+      - nbv/explore/compare.py
     outs:
       - eval/comparison/table.md:
           cache: false

@@ -46,7 +46,7 @@ scenes:
                              # apt: {path: scans/apt.glb, up_axis: y, centres: auto, count: 4}
   house_rooms: {}            # the houses' rooms, <house>_<k>: {house, centre: k}, e.g.
                              # apt_0: {house: apt, centre: 0}; list them in rooms too
-                             # (python -m nbv.cli houses <house> prints both)
+                             # (python -m nbv.app.cli houses <house> prints both)
 
 render:
   backend: auto              # auto: pyrender (OpenGL; OSMesa on the CPU) up to 200,000
@@ -67,7 +67,7 @@ samples:
   max_grid_voxels: 200000000 # memory bound of the dense grid (about 3 bytes a voxel)
   jobs: auto                 # workers per room: threads for the frames' observations,
                              # processes for the views; auto = one per core | 1 = in-process
-  # The method's design choices (README "Ablations"; nbv/design.py). Files record a setting
+  # The method's design choices (README "Ablations"; nbv/common/design.py). Files record a setting
   # only where it differs from these values, so at these defaults they are byte for byte
   # the files of the versions before the settings were parameters.
   map_fov_deg: [108.0, 99.0] # utility map field of view, horizontal x vertical degrees: the

@@ -44,14 +44,14 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 import yaml  # noqa: E402
 
-from nbv.camera import Camera  # noqa: E402
-from nbv.config import load_params  # noqa: E402
-from nbv.frames import Frames  # noqa: E402
-from nbv.render import render_views  # noqa: E402
-from nbv.room_volume import room_volume  # noqa: E402
-from nbv.samples import build_room_samples  # noqa: E402
-from nbv.scenes import build_scene  # noqa: E402
-from nbv.views import make_view_graph  # noqa: E402
+from nbv.common.camera import Camera  # noqa: E402
+from nbv.common.config import load_params  # noqa: E402
+from nbv.history.room_volume import room_volume  # noqa: E402
+from nbv.history.samples import build_room_samples  # noqa: E402
+from nbv.scenes.build import build_scene  # noqa: E402
+from nbv.scenes.frames import Frames  # noqa: E402
+from nbv.scenes.render import render_views  # noqa: E402
+from nbv.scenes.views import make_view_graph  # noqa: E402
 
 TINY_CAMERA = {"width": 80, "height": 60, "fx": 65.05, "fy": 65.12, "cx": 38.77, "cy": 33.18}
 NEIGHBOUR_RADIUS_M = {0: 0.3, 1: 0.15, 2: 0.08}  # coarser spheres, 5 to 6 neighbours a view

@@ -31,12 +31,12 @@ sys.path.insert(0, str(ROOT))
 import h5py  # noqa: E402
 import numpy as np  # noqa: E402
 
-from nbv.config import load_params  # noqa: E402
-from nbv.dataset import build_dataset  # noqa: E402
-from nbv.inputs import ShardDataset  # noqa: E402
-from nbv.samplefile import SAMPLES_FILE, write_samples  # noqa: E402
-from nbv.shards import SCHEMA, read_shard, write_shard  # noqa: E402
-from nbv.utility import resize_input, scaled_depth_input  # noqa: E402
+from nbv.common.config import load_params  # noqa: E402
+from nbv.history.samplefile import SAMPLES_FILE, write_samples  # noqa: E402
+from nbv.history.utility import resize_input, scaled_depth_input  # noqa: E402
+from nbv.learn.dataset import build_dataset  # noqa: E402
+from nbv.learn.inputs import ShardDataset  # noqa: E402
+from nbv.learn.shards import SCHEMA, read_shard, write_shard  # noqa: E402
 from tests.fixtures_samples import DEFAULT_CAMERA, synthetic_room_arrays  # noqa: E402
 
 MODEL = "CNN5D"  # the widest input (depth + four partitions): the slowest batches
@@ -45,7 +45,7 @@ BATCH = 256
 
 def real_depth(renders: Path, room_index: int, n_views: int):
     """(V, 64, 64) depth and scaled depth of the first V views of a rendered room."""
-    from nbv.frames import FRAMES_FILE, read_frames
+    from nbv.scenes.frames import FRAMES_FILE, read_frames
 
     rooms = sorted(p for p in renders.iterdir() if (p / FRAMES_FILE).is_file())
     frames = read_frames(rooms[room_index % len(rooms)] / FRAMES_FILE)

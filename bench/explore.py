@@ -10,7 +10,7 @@
    ``models/<name>/model.pt`` when it exists, else a randomly initialised network of
    the same architecture (the time does not depend on the weights; listed as
    ``untrained_timing_only``). The fast utility map is timed against
-   ``nbv.utility.utility_map_reference`` on the same states and required to equal it.
+   ``nbv.history.utility.utility_map_reference`` on the same states and required to equal it.
 2. Unless ``--no-stage``: the explore stage on the default rooms (``python -m
    stages.explore`` into a temporary folder), timed end to end; the strategies it
    skipped (missing models) are listed.
@@ -43,13 +43,13 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from nbv.camera import Camera  # noqa: E402
-from nbv.config import load_params  # noqa: E402
-from nbv.explore import Simulator, run_episode  # noqa: E402
-from nbv.explore_room import load_room, make_room  # noqa: E402
-from nbv.names import CNN_MODELS, MODEL_INPUTS  # noqa: E402
-from nbv.strategies import StrategySkipped, build_strategies, load_network  # noqa: E402
-from nbv.utility import utility_map, utility_map_reference  # noqa: E402
+from nbv.common.camera import Camera  # noqa: E402
+from nbv.common.config import load_params  # noqa: E402
+from nbv.common.names import CNN_MODELS, MODEL_INPUTS  # noqa: E402
+from nbv.explore.room import load_room, make_room  # noqa: E402
+from nbv.explore.simulate import Simulator, run_episode  # noqa: E402
+from nbv.explore.strategies import StrategySkipped, build_strategies, load_network  # noqa: E402
+from nbv.history.utility import utility_map, utility_map_reference  # noqa: E402
 
 TARGET_MS = 5.0
 
@@ -58,11 +58,11 @@ def fixture_room(name: str, params, full: bool = False):
     """The room rendered at 80 x 60 pixels (the default field of view) and observed at
     pixel stride 1 when data/ lacks it; ``full``: at the default camera and
     ``samples.pixel_stride``, as the pipeline does (minutes)."""
-    from nbv.render import render_views
-    from nbv.room_volume import observe_room
-    from nbv.scenes import build_scene
-    from nbv.views import make_view_graph
-    from nbv.volume import make_grid, sphere_free_voxels
+    from nbv.history.room_volume import observe_room
+    from nbv.history.volume import make_grid, sphere_free_voxels
+    from nbv.scenes.build import build_scene
+    from nbv.scenes.render import render_views
+    from nbv.scenes.views import make_view_graph
 
     base = params.base
     s = 1 if full else 1 / 8
@@ -85,7 +85,7 @@ def fixture_room(name: str, params, full: bool = False):
 def networks(names, models_dir: Path, weights_path) -> tuple[dict, list[str]]:
     """{model: network} for the learned names (trained when a checkpoint exists, else
     randomly initialised CNNs), and the names that got untrained networks."""
-    from nbv.nets import for_inference, make_model
+    from nbv.learn.nets import for_inference, make_model
 
     nets, untrained = {}, []
     wanted = [n for n in names if n in MODEL_INPUTS]

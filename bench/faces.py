@@ -3,13 +3,13 @@
 For each room (default: room_000, room_001 and the MORSE apartment) it renders the
 full 642-view sphere at the default camera (``--backend``, default pyrender: about
 three times faster here than Open3D and within 0.01 mm of it; depth rounded to
-0.1 mm as the render file stores it, ``nbv.frames.quantise_depth``) and computes the
+0.1 mm as the render file stores it, ``nbv.scenes.frames.quantise_depth``) and computes the
 samples (histories, gains, labels) of a subset of the views (``--views``, default 40,
 evenly spaced: 0, 16, 32, ...; every sample of those views, all levels and
 combinations) twice:
 
 * ``new``: this version's rule, a return occupying the voxel 0.1 mm before the
-  measured point along the ray (``nbv.volume.HIT_BACKOFF_M``);
+  measured point along the ray (``nbv.history.volume.HIT_BACKOFF_M``);
 * ``old``: the earlier rule, the voxel holding the measured point (back-off 0).
 
 Only the frames those samples read are observed (each view, its neighbours and the
@@ -28,7 +28,7 @@ from the earlier version's (moved, old rule).
                                     [--backend pyrender] [--earlier]
 
 Runs in one process, one core (the rule is switched by setting
-``nbv.volume.HIT_BACKOFF_M``, which ``nbv.volume.ray_ends`` reads). Ends with one
+``nbv.history.volume.HIT_BACKOFF_M``, which ``nbv.history.volume.ray_ends`` reads). Ends with one
 line of JSON.
 """
 
@@ -48,16 +48,21 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-import nbv.volume  # noqa: E402
-from nbv.config import load_params  # noqa: E402
-from nbv.frames import Frames, quantise_depth  # noqa: E402
-from nbv.oracle import lookahead_frames  # noqa: E402
-from nbv.render import render_views  # noqa: E402
-from nbv.samples import RoomContext, process_views  # noqa: E402
-from nbv.scenes import build_scene  # noqa: E402
-from nbv.utility import MapGeometry  # noqa: E402
-from nbv.views import make_view_graph  # noqa: E402
-from nbv.volume import make_grid, observe_lists, pack_observations, sphere_free_voxels  # noqa: E402
+import nbv.history.volume  # noqa: E402
+from nbv.common.config import load_params  # noqa: E402
+from nbv.history.oracle import lookahead_frames  # noqa: E402
+from nbv.history.samples import RoomContext, process_views  # noqa: E402
+from nbv.history.utility import MapGeometry  # noqa: E402
+from nbv.history.volume import (  # noqa: E402
+    make_grid,
+    observe_lists,
+    pack_observations,
+    sphere_free_voxels,
+)
+from nbv.scenes.build import build_scene  # noqa: E402
+from nbv.scenes.frames import Frames, quantise_depth  # noqa: E402
+from nbv.scenes.render import render_views  # noqa: E402
+from nbv.scenes.views import make_view_graph  # noqa: E402
 
 EARLIER_OFFSET_M = np.array([0.0123, 0.0171, 0.0137])
 """The sub-voxel offset earlier versions moved every procedural room by."""
@@ -104,13 +109,13 @@ def measure(room: str, frames: Frames, bounds, params, views, backoff_m: float) 
                      base.voxel_size_m, cfg.max_grid_voxels)
     sphere = sphere_free_voxels(grid, centre, base.sphere.radius_m, cfg.free_margin_m)
     need = needed_frames(g, views, cfg.lookahead)
-    saved = nbv.volume.HIT_BACKOFF_M
-    nbv.volume.HIT_BACKOFF_M = backoff_m
+    saved = nbv.history.volume.HIT_BACKOFF_M
+    nbv.history.volume.HIT_BACKOFF_M = backoff_m
     try:
         free_l, occ_l = observe_lists(grid, frames.depth_m, g.T_world_cam, frames.camera,
                                       base.depth_max_m, cfg.pixel_stride, need)
     finally:
-        nbv.volume.HIT_BACKOFF_M = saved
+        nbv.history.volume.HIT_BACKOFF_M = saved
     empty = np.zeros(0, np.int32)
     free_all, occ_all = [empty] * len(g.T_world_cam), [empty] * len(g.T_world_cam)
     for f, fr, oc in zip(need, free_l, occ_l):
@@ -161,7 +166,7 @@ def main() -> None:
     args = p.parse_args()
     os.chdir(ROOT)
     params = load_params(args.params)
-    new_m = nbv.volume.HIT_BACKOFF_M
+    new_m = nbv.history.volume.HIT_BACKOFF_M
     out = {}
     for room in args.rooms:
         scene = build_scene(room, params)

@@ -5,8 +5,8 @@ Writes a procedural room of params.yaml (room_000 by default) out as a mesh file
 "scan" of it: every face subdivided until no edge is longer than ``--edge`` m (over a
 million faces at the default), the vertices merged and jittered by a seeded 2 mm
 Gaussian, like a scanned surface. For both meshes it times, in this process: the load
-(``nbv.scenefile.load_mesh_file``), the ray-casting scene build
-(``nbv.render.raycasting_scene`` and its first ray: Embree builds its BVH lazily), the
+(``nbv.scenes.scenefile.load_mesh_file``), the ray-casting scene build
+(``nbv.scenes.render.raycasting_scene`` and its first ray: Embree builds its BVH lazily), the
 winding vote, the automatic centre choice, and the median per-frame render time of both
 backends over ``--frames`` views at the params' camera. Then it runs the scenes, render
 and samples stages as subprocesses (``python -m stages.<stage>``) on a params file
@@ -42,11 +42,16 @@ import numpy as np  # noqa: E402
 import trimesh  # noqa: E402
 import yaml  # noqa: E402
 
-from nbv.config import load_params  # noqa: E402
-from nbv.render import make_renderer, raycasting_scene  # noqa: E402
-from nbv.scenefile import load_mesh_file  # noqa: E402
-from nbv.scenes import build_scene, choose_centre, min_capture_clearance_m, winding_vote  # noqa: E402
-from nbv.views import make_view_graph  # noqa: E402
+from nbv.common.config import load_params  # noqa: E402
+from nbv.scenes.build import (  # noqa: E402
+    build_scene,
+    choose_centre,
+    min_capture_clearance_m,
+    winding_vote,
+)
+from nbv.scenes.render import make_renderer, raycasting_scene  # noqa: E402
+from nbv.scenes.scenefile import load_mesh_file  # noqa: E402
+from nbv.scenes.views import make_view_graph  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "bench"))
 from render import per_frame_ms  # noqa: E402  (bench/render.py: median ms a frame)

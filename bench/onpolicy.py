@@ -4,7 +4,7 @@ The room (default: the first of ``dataset.train_rooms``) at the parameters' reso
 its scene, render and dome from ``data/`` when ``dvc repro`` has made them, else the
 scene built and rendered here at ``base.camera`` (the default 640 x 480: a minute or
 two). Then, timed separately: observing every frame (what the stage does once per
-room, ``nbv.room_volume``), and ``nbv.onpolicy.collect_room`` of OracleDepth2 and
+room, ``nbv.history.room_volume``), and ``nbv.explore.onpolicy.collect_room`` of OracleDepth2 and
 CNN5D (``models/CNN5D`` when trained, else a randomly initialised CNN5D: the time does
 not depend on the weights) from ``--starts`` seeded start views for ``--steps`` moves:
 the runs (with their own decisions), the replay, labels, utility maps and inputs of
@@ -32,19 +32,19 @@ sys.path.insert(0, str(ROOT))
 
 import torch  # noqa: E402
 
-from nbv.config import load_params  # noqa: E402
-from nbv.explore_room import load_room, make_room  # noqa: E402
-from nbv.onpolicy import collect_room, round_starts  # noqa: E402
-from nbv.strategies import StrategySkipped, build_strategies, load_network  # noqa: E402
+from nbv.common.config import load_params  # noqa: E402
+from nbv.explore.onpolicy import collect_room, round_starts  # noqa: E402
+from nbv.explore.room import load_room, make_room  # noqa: E402
+from nbv.explore.strategies import StrategySkipped, build_strategies, load_network  # noqa: E402
 
 
 def rendered_room(name: str, params):
     """The room built and rendered here at the parameters' camera (no data/)."""
-    from nbv.render import render_views
-    from nbv.room_volume import observe_room
-    from nbv.scenes import build_scene
-    from nbv.views import make_view_graph
-    from nbv.volume import make_grid, sphere_free_voxels
+    from nbv.history.room_volume import observe_room
+    from nbv.history.volume import make_grid, sphere_free_voxels
+    from nbv.scenes.build import build_scene
+    from nbv.scenes.render import render_views
+    from nbv.scenes.views import make_view_graph
 
     base, cam = params.base, params.base.camera
     scene = build_scene(name, params, ROOT)
@@ -92,7 +92,7 @@ def main() -> None:
     try:
         nets["CNN5D"] = load_network(ROOT / "models", "CNN5D")
     except StrategySkipped:
-        from nbv.nets import for_inference, make_model
+        from nbv.learn.nets import for_inference, make_model
 
         with torch.random.fork_rng():
             torch.manual_seed(0)

@@ -6,7 +6,7 @@ moved by one float32 ulp up or down (a random sign per pixel; zero stays zero), 
 worst case of "the renderer rounds differently". For one room (rendered at the
 params' camera and sphere, or smaller with ``--scale`` / ``--subdivisions``) it
 counts what changes between the original and the perturbed depth, with and without
-the render file's rounding to ``nbv.frames.DEPTH_STEP_M``:
+the render file's rounding to ``nbv.scenes.frames.DEPTH_STEP_M``:
 
 - pixels whose stored depth differs;
 - voxels whose state (unknown / free / occupied) after every view differs;
@@ -37,14 +37,20 @@ sys.path.insert(0, str(ROOT))
 import h5py  # noqa: E402
 import numpy as np  # noqa: E402
 
-from nbv.camera import Camera  # noqa: E402
-from nbv.config import load_params  # noqa: E402
-from nbv.frames import DEPTH_STEP_M, Frames, quantise_depth, read_frames, write_frames  # noqa: E402
-from nbv.render import choose_backend, render_views  # noqa: E402
-from nbv.room_volume import room_volume  # noqa: E402
-from nbv.samples import build_room_samples  # noqa: E402
-from nbv.scenes import build_scene  # noqa: E402
-from nbv.views import make_view_graph  # noqa: E402
+from nbv.common.camera import Camera  # noqa: E402
+from nbv.common.config import load_params  # noqa: E402
+from nbv.history.room_volume import room_volume  # noqa: E402
+from nbv.history.samples import build_room_samples  # noqa: E402
+from nbv.scenes.build import build_scene  # noqa: E402
+from nbv.scenes.frames import (  # noqa: E402
+    DEPTH_STEP_M,
+    Frames,
+    quantise_depth,
+    read_frames,
+    write_frames,
+)
+from nbv.scenes.render import choose_backend, render_views  # noqa: E402
+from nbv.scenes.views import make_view_graph  # noqa: E402
 
 
 def one_ulp(depth: np.ndarray, seed: int = 0) -> np.ndarray:

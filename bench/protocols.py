@@ -34,8 +34,8 @@ from _stage import ROOT, stage  # bench/, the script's folder
 
 sys.path.insert(0, str(ROOT))
 
-from nbv.evaluate import PAPER_TABLE1  # noqa: E402
-from nbv.names import CNN_MODELS  # noqa: E402
+from nbv.common.names import CNN_MODELS  # noqa: E402
+from nbv.learn.evaluate import PAPER_TABLE1  # noqa: E402
 
 
 def figures(metrics: dict, models) -> dict:

@@ -26,11 +26,11 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from nbv.config import load_params  # noqa: E402
-from nbv.frames import write_frames  # noqa: E402
-from nbv.render import choose_backend, make_renderer, render_views  # noqa: E402
-from nbv.scenes import build_scene  # noqa: E402
-from nbv.views import make_view_graph  # noqa: E402
+from nbv.common.config import load_params  # noqa: E402
+from nbv.scenes.build import build_scene  # noqa: E402
+from nbv.scenes.frames import write_frames  # noqa: E402
+from nbv.scenes.render import choose_backend, make_renderer, render_views  # noqa: E402
+from nbv.scenes.views import make_view_graph  # noqa: E402
 
 
 def per_frame_ms(renderer, poses) -> float:

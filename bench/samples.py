@@ -30,14 +30,14 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from nbv.config import load_params  # noqa: E402
-from nbv.frames import FRAMES_FILE, Frames, read_frames  # noqa: E402
-from nbv.render import render_views  # noqa: E402
-from nbv.room_volume import room_volume  # noqa: E402
-from nbv.samples import build_room_samples, reference_sample  # noqa: E402
-from nbv.scenes import build_scene  # noqa: E402
-from nbv.utility import MapGeometry  # noqa: E402
-from nbv.views import make_view_graph  # noqa: E402
+from nbv.common.config import load_params  # noqa: E402
+from nbv.history.room_volume import room_volume  # noqa: E402
+from nbv.history.samples import build_room_samples, reference_sample  # noqa: E402
+from nbv.history.utility import MapGeometry  # noqa: E402
+from nbv.scenes.build import build_scene  # noqa: E402
+from nbv.scenes.frames import FRAMES_FILE, Frames, read_frames  # noqa: E402
+from nbv.scenes.render import render_views  # noqa: E402
+from nbv.scenes.views import make_view_graph  # noqa: E402
 
 
 def load_room(name: str, params) -> tuple[Frames, np.ndarray]:

@@ -57,7 +57,7 @@ import numpy as np
 import yaml
 from _stage import ROOT, stage  # bench/, the script's folder
 
-from nbv.config import load_params
+from nbv.common.config import load_params
 
 
 def write_params(path: Path, **sections) -> Path:

@@ -6,7 +6,7 @@ single-sample inference latency.
   after warm-up, with torch's default thread count (one per core) or ``--threads``;
 - inference: median latency of one (1, C, 64, 64) sample over >= 50 runs on one
   thread, ``model.eval()`` under ``torch.inference_mode``, for the network as trained
-  and for ``nbv.nets.for_inference`` (batch norm folded, channels-last), which is what
+  and for ``nbv.learn.nets.for_inference`` (batch norm folded, channels-last), which is what
   ``infer_ms_single`` reports (target: under 2 ms).
 
 Prints one line per model, then one line of JSON:
@@ -26,9 +26,9 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from nbv.inputs import n_channels
-from nbv.names import CNN_MODELS
-from nbv.nets import for_inference, make_model
+from nbv.common.names import CNN_MODELS
+from nbv.learn.inputs import n_channels
+from nbv.learn.nets import for_inference, make_model
 
 
 def train_throughput(model: str, batch: int, warmup: int, steps: int, threads: int) -> float:

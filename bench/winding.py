@@ -1,9 +1,9 @@
 """Winding benchmark: the margin of the winding vote on the rooms of params.yaml.
 
 For every room (procedural rooms too, which the scenes stage does not vote on), the
-winding vote (``nbv.scenes.winding_vote``) of its mesh as it is, with every face
+winding vote (``nbv.scenes.build.winding_vote``) of its mesh as it is, with every face
 reversed, and with 10% of its faces reversed at random (``--draws`` seeded draws; the
-lowest vote is reported), against the thresholds of ``nbv.scenes.decide_winding``
+lowest vote is reported), against the thresholds of ``nbv.scenes.build.decide_winding``
 (keep at 0.5 + WINDING_MARGIN or more, flip at 0.5 - WINDING_MARGIN or less). Prints a
 Markdown table, then one line of JSON: {"rooms": {room: {"as_is", "reversed",
 "mixed_10pct_min", "faces", "vote_s"}}, "keep_at", "flip_at", ...}.
@@ -28,9 +28,9 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 import trimesh  # noqa: E402
 
-from nbv.config import load_params  # noqa: E402
-from nbv.scenefile import load_mesh_file  # noqa: E402
-from nbv.scenes import WINDING_MARGIN, build_scene, flipped, winding_vote  # noqa: E402
+from nbv.common.config import load_params  # noqa: E402
+from nbv.scenes.build import WINDING_MARGIN, build_scene, flipped, winding_vote  # noqa: E402
+from nbv.scenes.scenefile import load_mesh_file  # noqa: E402
 
 
 def partly_reversed(mesh: trimesh.Trimesh, share: float, seed: int) -> trimesh.Trimesh:

@@ -7,9 +7,9 @@ experiments reuse its outputs, so no experiment renders a room again):
                                           [--only NAME ...] [--set KEY=VALUE ...]
     make ablations JOBS=N
 
-Calls only DVC: for each ablation of ``nbv.ablations.ABLATIONS`` (one-step field of
+Calls only DVC: for each ablation of ``nbv.app.ablations.ABLATIONS`` (one-step field of
 view; labels with K = 1 and 3; halves instead of triangles) ``dvc exp run --queue -n
-NAME -S ...`` with the restriction ``nbv.ablations.restrict`` (train CNN5D only; no
+NAME -S ...`` with the restriction ``nbv.app.ablations.restrict`` (train CNN5D only; no
 on-policy round; explore with BaseGain and CNN5D only), then ``dvc queue start -j N``
 and waits for the queue.
 It fails when an experiment fails, or when one ran a ``scenes_*`` or ``render`` stage.
@@ -37,9 +37,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from nbv.ablations import ABLATIONS, MODEL, markdown, queue_command, report  # noqa: E402
-from nbv.ablations import figure as draw  # noqa: E402
-from nbv.io import atomic_path, write_json  # noqa: E402
+from nbv.app.ablations import ABLATIONS, MODEL, markdown, queue_command, report  # noqa: E402
+from nbv.app.ablations import figure as draw  # noqa: E402
+from nbv.common.io import atomic_path, write_json  # noqa: E402
 
 FORBIDDEN = re.compile(r"^Running stage '((?:scenes_\w+|render)@[^']+)'", re.M)
 RAN = re.compile(r"^Running stage '([^']+)'", re.M)

@@ -33,7 +33,7 @@ OracleDepth2's, BaseGain's, test and unseen-room F1, epochs run, wall time), and
 experiment's exploration report, classification table, metrics and training histories.
 ``--export`` does only that, for an experiment already run (``--wall-s``: its wall
 time, for the summary). ``--dry`` prints the command and the parameters it gives, and
-checks them (``nbv.config.load_params``) without running anything. The last line
+checks them (``nbv.common.config.load_params``) without running anything. The last line
 printed is one line of JSON: {"name", "wall_s", "overrides"}.
 """
 
@@ -54,8 +54,8 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from nbv.ablations import NO_ROUNDS  # noqa: E402
-from nbv.config import load_params  # noqa: E402
+from nbv.app.ablations import NO_ROUNDS  # noqa: E402
+from nbv.common.config import load_params  # noqa: E402
 
 BIN = os.path.dirname(sys.executable)  # the venv's dvc runs the stages, as in make
 os.environ["PATH"] = f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}"

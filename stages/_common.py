@@ -10,7 +10,7 @@ from typing import Any, Callable, Iterator
 
 os.environ.setdefault("NUMBA_THREADING_LAYER", "omp")
 
-from nbv.config_data import ConfigError  # noqa: E402
+from nbv.common.config_data import ConfigError  # noqa: E402
 
 
 def stage_args(description: str, argv=None, load: Callable[[str], Any] | None = None,
@@ -19,8 +19,8 @@ def stage_args(description: str, argv=None, load: Callable[[str], Any] | None = 
     """Parse ``--params`` (default params.yaml) and one required ``--<name>`` option per
     keyword (``out="output folder"``: ``--out``, its help text) and one optional
     ``--<name>`` (default None) per entry of ``optional``, then load the
-    parameters with ``load`` (``nbv.config_data.load_data_params`` for the data stages,
-    ``nbv.config.load_params`` for the others; None: a stage that reads none), exiting
+    parameters with ``load`` (``nbv.common.config_data.load_data_params`` for the data stages,
+    ``nbv.common.config.load_params`` for the others; None: a stage that reads none), exiting
     with the error (naming the key) when they are invalid.
 
     The stage passes its loader so that its import closure (its DVC deps) holds only

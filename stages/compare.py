@@ -9,8 +9,8 @@ import json
 import sys
 from pathlib import Path
 
-from nbv.compare import join, markdown
-from nbv.io import atomic_dir, write_json
+from nbv.common.io import atomic_dir, write_json
+from nbv.explore.compare import join, markdown
 from stages._common import stage_args
 
 

@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import time
 
-from nbv import design
-from nbv.config import ConfigError, load_params
-from nbv.dataset import DatasetError, build_mixed_dataset
-from nbv.io import atomic_dir, write_json
-from nbv.samplefile import SamplesError
-from nbv.shards import SPLITS
+from nbv.common import design
+from nbv.common.config import ConfigError, load_params
+from nbv.common.io import atomic_dir, write_json
+from nbv.history.samplefile import SamplesError
+from nbv.learn.dataset import DatasetError
+from nbv.learn.mix import build_mixed_dataset
+from nbv.learn.shards import SPLITS
 from stages._common import exit_on, stage_args
 
 

@@ -10,8 +10,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from nbv import design
-from nbv.checkpoint import (
+from nbv.common import design
+from nbv.common.config import ConfigError, load_params
+from nbv.common.io import atomic_dir, write_json
+from nbv.history.samplefile import SamplesError
+from nbv.learn.checkpoint import (
     CheckpointError,
     ModelSkipped,
     check_settings,
@@ -19,13 +22,10 @@ from nbv.checkpoint import (
     model_seed,
     resolve_device,
 )
-from nbv.config import ConfigError, load_params
-from nbv.dataset import MANIFEST_FILE, DatasetError
-from nbv.evaluate import UnseenSamples, confusion_png, evaluate_model, markdown_table
-from nbv.inputs import open_split
-from nbv.io import atomic_dir, write_json
-from nbv.resnet import MissingWeights
-from nbv.samplefile import SamplesError
+from nbv.learn.dataset import MANIFEST_FILE, DatasetError
+from nbv.learn.evaluate import UnseenSamples, confusion_png, evaluate_model, markdown_table
+from nbv.learn.inputs import open_split
+from nbv.learn.resnet import MissingWeights
 from stages._common import exit_on, stage_args
 
 

@@ -9,16 +9,16 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from nbv import design
-from nbv.config import ConfigError, load_params
-from nbv.explore import run_room, summarise, trajectories
-from nbv.explore_report import write_report
-from nbv.explore_room import ExploreError, load_room
-from nbv.frames import FramesError
-from nbv.io import atomic_dir
-from nbv.runner import ClusterError, DaskScheduler
-from nbv.scenefile import SceneError
-from nbv.volume import VolumeError
+from nbv.common import design
+from nbv.common.config import ConfigError, load_params
+from nbv.common.io import atomic_dir
+from nbv.common.runner import ClusterError, DaskScheduler
+from nbv.explore.analysis import write_report
+from nbv.explore.room import ExploreError, load_room
+from nbv.explore.simulate import run_room, summarise, trajectories
+from nbv.history.volume import VolumeError
+from nbv.scenes.frames import FramesError
+from nbv.scenes.scenefile import SceneError
 from stages._common import exit_on, stage_args
 
 
@@ -35,8 +35,8 @@ def main(argv=None) -> None:
     scheduler = DaskScheduler.from_config(params.cluster)  # None: this machine, cfg.workers
     import torch
 
-    from nbv.checkpoint import CheckpointError
-    from nbv.strategies import build_strategies
+    from nbv.explore.strategies import build_strategies
+    from nbv.learn.checkpoint import CheckpointError
 
     torch.set_num_threads(1)  # decisions are timed on one core
     t0 = time.perf_counter()

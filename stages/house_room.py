@@ -4,10 +4,10 @@ scene folder every later stage reads, as for any other room."""
 
 from __future__ import annotations
 
-from nbv.config_data import load_data_params
-from nbv.houses import house_room_scene
-from nbv.io import atomic_dir
-from nbv.scenefile import SceneError, write_scene
+from nbv.common.config_data import load_data_params
+from nbv.common.io import atomic_dir
+from nbv.scenes.houses import house_room_scene
+from nbv.scenes.scenefile import SceneError, write_scene
 from stages._common import exit_on, stage_args
 
 

@@ -1,14 +1,14 @@
 """DVC stage ``houses@<house>``: a mesh holding several rooms -> its normalised mesh, its
-capture centres (given, or proposed room by room on every storey: ``nbv.houses``) in
+capture centres (given, or proposed room by room on every storey: ``nbv.scenes.houses``) in
 ``house.json``, and ``plan.png``, a floor plan per storey with the centres."""
 
 from __future__ import annotations
 
-from nbv.config_data import load_data_params
-from nbv.houses import HOUSE_PLAN, build_house, house_room_entries, write_house
-from nbv.io import atomic_dir
-from nbv.scenes import SceneError
-from nbv.viz import house_plan_png
+from nbv.app.viz import house_plan_png
+from nbv.common.config_data import load_data_params
+from nbv.common.io import atomic_dir
+from nbv.scenes.build import SceneError
+from nbv.scenes.houses import HOUSE_PLAN, build_house, house_room_entries, write_house
 from stages._common import exit_on, stage_args
 
 

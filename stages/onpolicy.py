@@ -1,21 +1,21 @@
 """DVC stage ``onpolicy@<round>``: one round of on-policy samples (README "On-policy
 samples"): the round's policies run in the training rooms from seeded starts; every
 state they decide in, labelled by OracleDepth2, with its inputs and provenance
-(``nbv.onpolicy``, ``nbv.onpolicyfile``). ``--out`` holds the previous round's aggregate
+(``nbv.explore.onpolicy``, ``nbv.learn.onpolicyfile``). ``--out`` holds the previous round's aggregate
 (``--previous``) plus this round's ``<round>/<room>/onpolicy.h5`` and summary."""
 
 from __future__ import annotations
 
 import time
 
-from nbv.config import ConfigError, load_params
-from nbv.explore_room import ExploreError
-from nbv.frames import FramesError
-from nbv.io import atomic_dir
-from nbv.onpolicy import collect_round
-from nbv.samplefile import SamplesError
-from nbv.scenefile import SceneError
-from nbv.volume import VolumeError
+from nbv.common.config import ConfigError, load_params
+from nbv.common.io import atomic_dir
+from nbv.explore.onpolicy import collect_round
+from nbv.explore.room import ExploreError
+from nbv.history.samplefile import SamplesError
+from nbv.history.volume import VolumeError
+from nbv.scenes.frames import FramesError
+from nbv.scenes.scenefile import SceneError
 from stages._common import exit_on, stage_args
 
 
@@ -30,7 +30,7 @@ def main(argv=None) -> None:
                               out="output folder of this round's aggregate")
     import torch
 
-    from nbv.checkpoint import CheckpointError
+    from nbv.learn.checkpoint import CheckpointError
 
     torch.set_num_threads(1)  # single-sample decisions: one thread is fastest
     t0 = time.perf_counter()

@@ -5,9 +5,9 @@ samples"): the first round's models copied from the paper-recipe ``models/<name>
 
 from __future__ import annotations
 
-from nbv.config import ConfigError, load_params
-from nbv.io import atomic_dir
-from nbv.onpolicyfile import OnpolicyError, start_rounds
+from nbv.common.config import ConfigError, load_params
+from nbv.common.io import atomic_dir
+from nbv.learn.onpolicyfile import OnpolicyError, start_rounds
 from stages._common import exit_on, stage_args
 
 

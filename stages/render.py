@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import time
 
-from nbv.config_data import load_data_params, section_hash
-from nbv.frames import FRAMES_FILE, write_frames
-from nbv.io import atomic_dir
-from nbv.render import choose_backend, render_views
-from nbv.runner import ClusterError, DaskScheduler
-from nbv.scenefile import SceneError, read_scene
-from nbv.views import make_view_graph
+from nbv.common.config_data import load_data_params, section_hash
+from nbv.common.io import atomic_dir
+from nbv.common.runner import ClusterError, DaskScheduler
+from nbv.scenes.frames import FRAMES_FILE, write_frames
+from nbv.scenes.render import choose_backend, render_views
+from nbv.scenes.scenefile import SceneError, read_scene
+from nbv.scenes.views import make_view_graph
 from stages._common import exit_on, stage_args
 
 

@@ -1,22 +1,22 @@
 """DVC stage ``samples@<room>``: histories, utility maps and OracleDepthK labels of one room
 (K = ``samples.lookahead``); the file records the design settings that differ from
-their implied values (``nbv.design``)."""
+their implied values (``nbv.common.design``)."""
 
 from __future__ import annotations
 
 import time
 from dataclasses import replace
 
-from nbv import design
-from nbv.config_data import load_data_params, section_hash
-from nbv.frames import FRAMES_FILE, FramesError, read_frames
-from nbv.io import atomic_dir, write_json
-from nbv.room_volume import DOME_FILE, room_volume, write_dome
-from nbv.runner import ClusterError, DaskScheduler
-from nbv.samplefile import SAMPLES_FILE, write_samples
-from nbv.samples import build_room_samples, summarise
-from nbv.scenefile import SceneError, read_scene
-from nbv.volume import VolumeError
+from nbv.common import design
+from nbv.common.config_data import load_data_params, section_hash
+from nbv.common.io import atomic_dir, write_json
+from nbv.common.runner import ClusterError, DaskScheduler
+from nbv.history.room_volume import DOME_FILE, room_volume, write_dome
+from nbv.history.samplefile import SAMPLES_FILE, write_samples
+from nbv.history.samples import build_room_samples, summarise
+from nbv.history.volume import VolumeError
+from nbv.scenes.frames import FRAMES_FILE, FramesError, read_frames
+from nbv.scenes.scenefile import SceneError, read_scene
 from stages._common import exit_on, stage_args
 
 

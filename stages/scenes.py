@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from nbv.config_data import load_data_params
-from nbv.io import atomic_dir
-from nbv.scenes import SceneError, build_scene, write_scene
+from nbv.common.config_data import load_data_params
+from nbv.common.io import atomic_dir
+from nbv.scenes.build import SceneError, build_scene, write_scene
 from stages._common import exit_on, stage_args
 
 

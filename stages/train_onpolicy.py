@@ -8,12 +8,12 @@ from __future__ import annotations
 
 import sys
 
-from nbv import design
-from nbv.checkpoint import model_seed
-from nbv.config import load_params
-from nbv.inputs import open_split
-from nbv.io import atomic_dir
-from nbv.train import copy_metrics, train_model
+from nbv.common import design
+from nbv.common.config import load_params
+from nbv.common.io import atomic_dir
+from nbv.learn.checkpoint import model_seed
+from nbv.learn.inputs import open_split
+from nbv.learn.train import copy_metrics, train_model
 from stages._common import exit_on, stage_args
 
 

@@ -12,8 +12,8 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 import trimesh  # noqa: E402
 
-from nbv.camera import Camera
-from nbv.config import load_params  # noqa: E402
+from nbv.common.camera import Camera
+from nbv.common.config import load_params  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).resolve().parent / "data"
@@ -39,7 +39,7 @@ TINY = {"camera": {"width": 80, "height": 60, "fx": 65.05, "fy": 65.12, "cx": 38
 def mesh_params(tmp_path, rooms: dict, tiny: bool = False, name: str = "params.yaml"):
     """DataParams of the project's params.yaml with ``rooms`` ({name: mesh_rooms entry})
     as the only rooms; ``tiny``: 80 x 60 pixels, 42 views, three levels."""
-    from nbv.config_data import load_data_params
+    from nbv.common.config_data import load_data_params
 
     def mutate(r):
         r["rooms"] = list(rooms)
@@ -64,7 +64,7 @@ def params_section(name: str, **changes):
 
     import yaml
 
-    from nbv.config import Params, from_dict
+    from nbv.common.config import Params, from_dict
 
     raw = {**yaml.safe_load((ROOT / "params.yaml").read_text())[name], **changes}
     return from_dict(typing.get_type_hints(Params)[name], raw, name)
@@ -104,7 +104,7 @@ def write_mesh(mesh: trimesh.Trimesh, path: Path) -> Path:
 
 def rng_pose(rng: np.random.Generator) -> np.ndarray:
     """A random camera pose near the box room's centre."""
-    from nbv.views import outward_rotations
+    from nbv.scenes.views import outward_rotations
 
     d = rng.normal(size=3)
     T = np.eye(4)

@@ -1,4 +1,4 @@
-"""Synthetic, schema-valid per-room samples files (``nbv.samplefile``) for tests and benches.
+"""Synthetic, schema-valid per-room samples files (``nbv.history.samplefile``) for tests and benches.
 
 Not the real pipeline: depths are piecewise-smooth fields in 0..5.5 m with holes,
 utility maps are thresholded smooth noise, and gains are random, but every array has
@@ -17,9 +17,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from nbv.camera import Camera
-from nbv.samplefile import MAX_HISTORY, SAMPLES_FILE, write_samples
-from nbv.utility import MAP_H, MAP_W, resize_input, scaled_depth_input
+from nbv.common.camera import Camera
+from nbv.history.samplefile import MAX_HISTORY, SAMPLES_FILE, write_samples
+from nbv.history.utility import MAP_H, MAP_W, resize_input, scaled_depth_input
 
 LEVELS = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
 N_NEIGHBOURS = 6
@@ -134,7 +134,7 @@ def build_small_dataset(root: str | Path, rooms=("room_a", "room_b", "room_c"),
     Returns (samples_dir, out_dir = root/name, manifest). ``cfg_kwargs`` go to
     params.yaml's dataset section (shard_size 100, so splits span several shards).
     """
-    from nbv.dataset import build_dataset
+    from nbv.learn.dataset import build_dataset
 
     from .conftest import params_section
 
@@ -151,10 +151,10 @@ def build_small_dataset(root: str | Path, rooms=("room_a", "room_b", "room_c"),
 
 def synthetic_onpolicy_arrays(room: str, samples: dict[str, np.ndarray], n_states: int = 120,
                               seed: int = 0, n_policies: int = 2) -> dict[str, np.ndarray]:
-    """Every array of an on-policy samples file (``nbv.onpolicyfile``) for a synthetic
+    """Every array of an on-policy samples file (``nbv.learn.onpolicyfile``) for a synthetic
     room whose samples file holds ``samples``: the same per-view depth inputs, distinct
     random (view, visited set) states with random gains (same bias as the samples)."""
-    from nbv.onpolicyfile import pack_views
+    from nbv.learn.onpolicyfile import pack_views
 
     n_views = len(samples["depth"])
     rng = np.random.default_rng([seed, zlib.crc32(room.encode()), 7])
@@ -193,13 +193,13 @@ def synthetic_onpolicy_arrays(room: str, samples: dict[str, np.ndarray], n_state
 def write_onpolicy_tree(folder: str | Path, samples: dict[str, dict], rounds=("r1",),
                         n_states: int = 120, policies=("OracleDepth2", "CNN5D@r0"),
                         seeds=None) -> dict:
-    """An on-policy aggregate (``nbv.onpolicy``'s layout: ``rounds.json`` and
+    """An on-policy aggregate (``nbv.explore.onpolicy``'s layout: ``rounds.json`` and
     ``<round>/<room>/onpolicy.h5``) of synthetic states for the rooms of ``samples``
     ({room: samples arrays}); round i draws with seed ``seeds[i]`` (default i). Returns
     {(round, room): arrays}."""
     import json
 
-    from nbv.onpolicyfile import ONPOLICY_FILE, ROUNDS_FILE, write_onpolicy
+    from nbv.learn.onpolicyfile import ONPOLICY_FILE, ROUNDS_FILE, write_onpolicy
 
     folder = Path(folder)
     out, entries = {}, []

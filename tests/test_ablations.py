@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 import yaml
 
-from nbv.ablations import restrict
-from nbv.samplefile import read_samples
+from nbv.app.ablations import restrict
+from nbv.history.samplefile import read_samples
 
 from . import tiny_project
 from .tiny_project import run
@@ -26,7 +26,7 @@ SAMPLES_READERS = sorted(["dataset", "evaluate", "explore", "samples@morse", "sa
                           "train_onpolicy@r1"])
 PARTITION_READERS = sorted(["evaluate", "explore", "train@CNN2D", "train@CNN5D", "onpolicy@r1",
                             "train_onpolicy@r1"])
-# what new samples rerun under the recipe's restriction (nbv.ablations.restrict): every
+# what new samples rerun under the recipe's restriction (nbv.app.ablations.restrict): every
 # stage that reads them, CNN5D only trained, no on-policy round (round r0 copies the
 # retrained CNN5D)
 AFTER_SAMPLES = sorted(["compare", "dataset", "evaluate", "explore", "onpolicy_start",

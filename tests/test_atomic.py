@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 import torch
 
-from nbv.frames import FRAMES_FILE, quantise_depth, read_frames, write_frames
-from nbv.io import atomic_dir, write_json
-from nbv.room_volume import DOME_FILE, RoomVolume, read_dome, write_dome
-from nbv.samplefile import SAMPLES_FILE, read_samples, write_samples
-from nbv.views import make_view_graph
-from nbv.volume import make_grid, pack_observations
+from nbv.common.io import atomic_dir, write_json
+from nbv.history.room_volume import DOME_FILE, RoomVolume, read_dome, write_dome
+from nbv.history.samplefile import SAMPLES_FILE, read_samples, write_samples
+from nbv.history.volume import make_grid, pack_observations
+from nbv.scenes.frames import FRAMES_FILE, quantise_depth, read_frames, write_frames
+from nbv.scenes.views import make_view_graph
 
 from .fixtures_samples import synthetic_room_arrays
 
@@ -182,8 +182,8 @@ def fail_torch_save_after(monkeypatch, n_ok: int):
 
 
 def test_checkpoint_fails_mid_write(tmp_path, monkeypatch):
-    from nbv.checkpoint import CHECKPOINT_FILE, load_checkpoint, save_checkpoint
-    from nbv.nets import make_model
+    from nbv.learn.checkpoint import CHECKPOINT_FILE, load_checkpoint, save_checkpoint
+    from nbv.learn.nets import make_model
 
     from .test_train import config
 

@@ -17,13 +17,13 @@ import numpy as np
 import pytest
 import torch
 
-from nbv.checkpoint import CheckpointError, load_checkpoint
-from nbv.config import ConfigError, load_params
-from nbv.frames import FramesError, read_frames, write_frames
-from nbv.samplefile import SamplesError, read_samples
-from nbv.scenes import SceneError, build_scene, load_mesh_file, validate_centre
-from nbv.shards import ShardError, read_shard
-from nbv.views import make_view_graph
+from nbv.common.config import ConfigError, load_params
+from nbv.history.samplefile import SamplesError, read_samples
+from nbv.learn.checkpoint import CheckpointError, load_checkpoint
+from nbv.learn.shards import ShardError, read_shard
+from nbv.scenes.build import SceneError, build_scene, load_mesh_file, validate_centre
+from nbv.scenes.frames import FramesError, read_frames, write_frames
+from nbv.scenes.views import make_view_graph
 
 from .conftest import BACKFACE_SHARE, assert_mostly_back_faces, box_room, mesh_params, write_params
 from .fixtures_samples import build_small_dataset, synthetic_depth, write_room_samples

@@ -1,16 +1,16 @@
-"""``nbv show-room`` and ``nbv show-sample`` (nbv/cli.py) on a small rendered room."""
+"""``nbv show-room`` and ``nbv show-sample`` (nbv/app/cli.py) on a small rendered room."""
 
 import numpy as np
 import pytest
 
-from nbv import cli
-from nbv.frames import FRAMES_FILE, quantise_depth, read_frames, write_frames
-from nbv.render import render_views
-from nbv.room_volume import DOME_FILE, read_dome
-from nbv.samplefile import SAMPLES_FILE, read_samples
-from nbv.scenes import build_scene, write_scene
-from nbv.views import make_view_graph
-from nbv.volume import make_grid, observe_frames, sphere_free_voxels
+from nbv.app import cli
+from nbv.history.room_volume import DOME_FILE, read_dome
+from nbv.history.samplefile import SAMPLES_FILE, read_samples
+from nbv.history.volume import make_grid, observe_frames, sphere_free_voxels
+from nbv.scenes.build import build_scene, write_scene
+from nbv.scenes.frames import FRAMES_FILE, quantise_depth, read_frames, write_frames
+from nbv.scenes.render import render_views
+from nbv.scenes.views import make_view_graph
 
 from .conftest import ROOT
 
@@ -39,7 +39,7 @@ def data(params, small_camera, tmp_path_factory):
 
 
 def capture(monkeypatch, name):
-    import nbv.viz
+    import nbv.app.viz
 
     seen = {}
 
@@ -47,7 +47,7 @@ def capture(monkeypatch, name):
         seen.update(path=path, args=args, kwargs=kwargs)
         return path
 
-    monkeypatch.setattr(nbv.viz, name, fake)
+    monkeypatch.setattr(nbv.app.viz, name, fake)
     return seen
 
 

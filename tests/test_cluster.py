@@ -17,9 +17,9 @@ import pytest
 from distributed import Client, LocalCluster
 from distributed.security import Security
 
-from nbv.config import ConfigError, load_params
-from nbv.runner import ClusterError, DaskScheduler, map_chunks
-from nbv.scenes import build_scene, write_scene
+from nbv.common.config import ConfigError, load_params
+from nbv.common.runner import ClusterError, DaskScheduler, map_chunks
+from nbv.scenes.build import build_scene, write_scene
 
 from .conftest import MORSE, write_params
 

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from nbv.compare import join, markdown, spearman
+from nbv.explore.compare import join, markdown, spearman
 
 
 def test_spearman_by_hand_and_undefined():

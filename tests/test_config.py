@@ -4,7 +4,7 @@ import dataclasses
 
 import pytest
 
-from nbv.config import ConfigError, load_params
+from nbv.common.config import ConfigError, load_params
 
 from .conftest import ROOT, write_params
 
@@ -91,7 +91,7 @@ def test_samples_jobs_auto_is_one_worker_per_core(tmp_path):
 
     import yaml
 
-    from nbv.config_data import ConfigError, load_data_params
+    from nbv.common.config_data import ConfigError, load_data_params
 
     raw = yaml.safe_load((ROOT / "params.yaml").read_text())
     raw["samples"]["jobs"] = "auto"

@@ -7,9 +7,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from nbv import design
-from nbv.config import ConfigError, from_dict
-from nbv.dataset import (
+from nbv.common import design
+from nbv.common.config import ConfigError, from_dict
+from nbv.history.samplefile import SAMPLES_FILE, read_samples
+from nbv.learn.dataset import (
     DatasetConfig,
     DatasetError,
     assign_rooms,
@@ -19,8 +20,7 @@ from nbv.dataset import (
     split_by_sample,
     split_counts,
 )
-from nbv.samplefile import SAMPLES_FILE, read_samples
-from nbv.shards import SCHEMA, SPLITS, read_shard
+from nbv.learn.shards import SCHEMA, SPLITS, read_shard
 
 from .conftest import params_section
 from .fixtures_samples import build_small_dataset
@@ -153,7 +153,7 @@ def test_exploration_rooms_are_refused_and_never_included(built):
 
 
 def test_missing_samples_file_names_it(tmp_path):
-    from nbv.samplefile import SamplesError
+    from nbv.history.samplefile import SamplesError
 
     with pytest.raises(SamplesError, match="room_q"):
         gather(tmp_path, ["room_q"])
@@ -355,12 +355,12 @@ def test_stage_writes_dataset_and_manifest(tmp_path, monkeypatch, built):
 
 
 # --------------------------------------------------------------------------- #
-# Mixed with on-policy samples (nbv.onpolicy)
+# Mixed with on-policy samples (nbv.explore.onpolicy)
 # --------------------------------------------------------------------------- #
 def _mixed(root, share, name, rounds=("r1",), **cfg_kwargs):
     """Synthetic samples of ROOMS (room_x held out), an on-policy aggregate of theirs and
     a mixed dataset at ``share``: (samples, onpolicy folder, out, manifest)."""
-    from nbv.dataset import build_mixed_dataset
+    from nbv.learn.mix import build_mixed_dataset
 
     from .fixtures_samples import write_onpolicy_tree
 
@@ -386,7 +386,7 @@ def mixed(tmp_path_factory):
 
 
 def test_mix_counts_hold_the_share_exactly():
-    from nbv.dataset import mix_counts
+    from nbv.learn.mix import mix_counts
 
     assert mix_counts(np.array([50, 40, 60, 45]), np.array([30, 12, 20, 25]), 0.25) == (36, 12)
     assert mix_counts(np.array([50, 40, 60, 45]), np.array([30, 12, 20, 25]), 0.5) == (12, 12)
@@ -429,9 +429,9 @@ def test_mixed_dataset_puts_no_view_in_two_splits(mixed):
 
 
 def test_mixed_shards_check_and_load(mixed):
-    from nbv.inputs import ShardDataset
-    from nbv.onpolicyfile import unpack_views
-    from nbv.shards import check_shard
+    from nbv.learn.inputs import ShardDataset
+    from nbv.learn.onpolicyfile import unpack_views
+    from nbv.learn.shards import check_shard
 
     _, onpolicy, out, manifest = mixed
     for s in SPLITS:
@@ -448,7 +448,7 @@ def test_mixed_shards_check_and_load(mixed):
     ds = ShardDataset(out / "train", "CNN5D", 5.5)
     assert ds.gains.shape == (len(ds), 4) and len(ds) == manifest["counts"]["train"]["total"]
     # a damaged on-policy provenance is found
-    from nbv.shards import read_shard, value_problems
+    from nbv.learn.shards import read_shard, value_problems
 
     arrays, attrs = read_shard(out / manifest["shards"]["train"][0])
     arrays["n_visited"] = arrays["n_visited"] + 1
@@ -486,7 +486,7 @@ def test_mixed_dataset_split_by_room_keeps_rooms_disjoint(tmp_path):
 def test_mixed_refuses_held_out_rooms_and_sample_split(tmp_path, mixed):
     import json
 
-    from nbv.dataset import build_mixed_dataset, gather_onpolicy
+    from nbv.learn.mix import build_mixed_dataset, gather_onpolicy
 
     samples, onpolicy, _, _ = mixed
     rounds = json.loads((onpolicy / "rounds.json").read_text())
@@ -508,7 +508,7 @@ def test_mixed_refuses_onpolicy_samples_of_other_design_settings(tmp_path, mixed
     naming the file and the parameter (the files record it as samples files do)."""
     import h5py
 
-    from nbv.dataset import build_mixed_dataset, gather_onpolicy
+    from nbv.learn.mix import build_mixed_dataset, gather_onpolicy
 
     samples, onpolicy, _, _ = mixed
     bad = tmp_path / "bad"
@@ -529,7 +529,7 @@ def test_mixed_refuses_onpolicy_samples_of_other_design_settings(tmp_path, mixed
 def test_mixed_rounds_aggregate_without_repeating_a_state(tmp_path, mixed):
     """Two rounds that reached the same states (the same synthetic draw): the second
     round's files add its policies but no sample; each state enters once."""
-    from nbv.dataset import gather_onpolicy
+    from nbv.learn.mix import gather_onpolicy
 
     from .fixtures_samples import write_onpolicy_tree
 
@@ -551,7 +551,7 @@ def test_mixed_rounds_aggregate_without_repeating_a_state(tmp_path, mixed):
 def test_docs_cover_the_onpolicy_arrays_and_attribute(mixed):
     import h5py
 
-    from nbv.shards import ATTRS, ONPOLICY_ATTRS, ONPOLICY_FIELDS
+    from nbv.learn.shards import ATTRS, ONPOLICY_ATTRS, ONPOLICY_FIELDS
 
     from .test_shards import DOC, _doc_rows
 

@@ -1,4 +1,4 @@
-"""The design choices as parameters (nbv.design): defaults, geometry, recorded settings,
+"""The design choices as parameters (nbv.common.design): defaults, geometry, recorded settings,
 and the readers that refuse a file made with other settings, naming the parameter."""
 
 import dataclasses
@@ -7,15 +7,11 @@ import numpy as np
 import pytest
 import torch
 
-from nbv import design
-from nbv.checkpoint import CheckpointError, check_settings, load_checkpoint, save_checkpoint
-from nbv.config import ConfigError, load_params
-from nbv.config_data import section_hash
-from nbv.inputs import ShardDataset, build_inputs
-from nbv.nets import make_model
-from nbv.samplefile import SamplesError, read_samples, write_samples
-from nbv.shards import ShardError, read_attrs, write_shard
-from nbv.utility import (
+from nbv.common import design
+from nbv.common.config import ConfigError, load_params
+from nbv.common.config_data import section_hash
+from nbv.history.samplefile import SamplesError, read_samples, write_samples
+from nbv.history.utility import (
     DEFAULT_MAP,
     MapGeometry,
     half_masks,
@@ -24,6 +20,10 @@ from nbv.utility import (
     scaled_depth_box,
     triangle_masks,
 )
+from nbv.learn.checkpoint import CheckpointError, check_settings, load_checkpoint, save_checkpoint
+from nbv.learn.inputs import ShardDataset, build_inputs
+from nbv.learn.nets import make_model
+from nbv.learn.shards import ShardError, read_attrs, write_shard
 
 from .conftest import params_section, write_params
 from .fixtures_samples import DEFAULT_CAMERA, synthetic_room_arrays
@@ -213,7 +213,7 @@ def test_checkpoint_records_and_refuses_settings(tmp_path):
 
 
 def test_basegain_and_learned_strategies_follow_the_partition():
-    from nbv.strategies import build_strategies
+    from nbv.explore.strategies import build_strategies
 
     cfg = params_section("explore")
     for partition, halves in (("triangles", False), ("halves", True)):
@@ -226,7 +226,7 @@ def test_basegain_and_learned_strategies_follow_the_partition():
 
 
 # --------------------------------------------------------------------------- #
-# The ablation report from dvc exp show --json (nbv.ablations)
+# The ablation report from dvc exp show --json (nbv.app.ablations)
 # --------------------------------------------------------------------------- #
 def _exp_data(f1, final, auc, base_auc, **params):
     p = {"samples": {"map_fov_deg": [108.0, 99.0], "map_step_deg": 0.9, "lookahead": 2,
@@ -243,7 +243,7 @@ def _exp_data(f1, final, auc, base_auc, **params):
 
 
 def test_ablation_report_from_exp_show(tmp_path):
-    from nbv.ablations import ABLATIONS, figure, markdown, queue_command, report
+    from nbv.app.ablations import ABLATIONS, figure, markdown, queue_command, report
 
     default = _exp_data(0.6, 0.7, 0.5, 0.4)
     default["metrics"]["eval/exploration/metrics.json"]["data"]["strategies"].update(

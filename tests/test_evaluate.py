@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 import torch
 
-from nbv.checkpoint import CheckpointError
-from nbv.evaluate import (
+from nbv.common.names import DIRECTIONS
+from nbv.learn.checkpoint import CheckpointError
+from nbv.learn.evaluate import (
     PAPER_TABLE1,
     UnseenSamples,
     accuracy,
@@ -21,8 +22,7 @@ from nbv.evaluate import (
     precision_per_class,
     recall_per_class,
 )
-from nbv.names import DIRECTIONS
-from nbv.train import train_model
+from nbv.learn.train import train_model
 
 from .test_train import config, fake_params, patch_stage, quadrant_data
 
@@ -178,7 +178,7 @@ def test_evaluate_stage(tmp_path, monkeypatch):
 def test_unseen_samples_give_the_inputs_the_shards_would(tmp_path):
     """A room read by UnseenSamples gives, sample for sample, the same model inputs as
     the same samples written to shards by the dataset stage and read by ShardDataset."""
-    from nbv.inputs import ShardDataset
+    from nbv.learn.inputs import ShardDataset
 
     from .fixtures_samples import build_small_dataset
 
@@ -205,7 +205,7 @@ def test_unseen_samples_give_the_inputs_the_shards_would(tmp_path):
             matched += 1
     assert matched > 20
     # the utility input, sample for sample (matched on view, level and combination)
-    from nbv.dataset import held_out_pool
+    from nbv.learn.dataset import held_out_pool
 
     pool, idx = held_out_pool(samples, rooms, (), seed=3)
     shards = ShardDataset(dataset / "train", "CNN5D", 5.5)
@@ -226,7 +226,7 @@ def test_unseen_samples_give_the_inputs_the_shards_would(tmp_path):
 
 
 def test_stages_on_real_shards(tmp_path, monkeypatch):
-    """train and evaluate read the dataset stage's shards (nbv.inputs.ShardDataset);
+    """train and evaluate read the dataset stage's shards (nbv.learn.inputs.ShardDataset);
     evaluate also scores the held-out room's samples."""
     import stages.evaluate as evaluate_stage
     import stages.train as train_stage

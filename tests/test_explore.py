@@ -15,8 +15,11 @@ import pytest
 import torch
 import yaml
 
-from nbv.config import ConfigError, Explore, from_dict
-from nbv.explore import (
+from nbv.common.config import ConfigError, Explore, from_dict
+from nbv.common.names import HANDCRAFTED_STRATEGIES, MODEL_INPUTS
+from nbv.explore.analysis import QUALITY_KEYS, findings, quality, write_report
+from nbv.explore.room import make_room
+from nbv.explore.simulate import (
     Episode,
     Simulator,
     choose_move,
@@ -29,15 +32,7 @@ from nbv.explore import (
     summarise,
     trajectories,
 )
-from nbv.explore_report import QUALITY_KEYS, findings, quality, write_report
-from nbv.explore_room import make_room
-from nbv.names import HANDCRAFTED_STRATEGIES, MODEL_INPUTS
-from nbv.oracle import lookahead_frames
-from nbv.render import render_views
-from nbv.room_volume import observe_room
-from nbv.samples import RoomContext, process_views, view_inputs
-from nbv.scenes import build_scene
-from nbv.strategies import (
+from nbv.explore.strategies import (
     OracleDepth,
     build_strategies,
     count_unknown,
@@ -45,9 +40,14 @@ from nbv.strategies import (
     lookahead,
     pixel_rays_unit,
 )
-from nbv.utility import DEFAULT_MAP, INPUT_SIZE, utility_map, utility_map_reference
-from nbv.views import ViewGraph, make_view_graph
-from nbv.volume import coverage, make_grid, sphere_free_voxels
+from nbv.history.oracle import lookahead_frames
+from nbv.history.room_volume import observe_room
+from nbv.history.samples import RoomContext, process_views, view_inputs
+from nbv.history.utility import DEFAULT_MAP, INPUT_SIZE, utility_map, utility_map_reference
+from nbv.history.volume import coverage, make_grid, sphere_free_voxels
+from nbv.scenes.build import build_scene
+from nbv.scenes.render import render_views
+from nbv.scenes.views import ViewGraph, make_view_graph
 
 from .conftest import ROOT
 
@@ -68,8 +68,8 @@ def explore_cfg(**kw) -> Explore:
 
 def write_random_checkpoint(folder, name: str, seed: int = 0) -> None:
     """A schema-valid checkpoint of a randomly initialised network (not trained)."""
-    from nbv.checkpoint import CHECKPOINT_FILE, CHECKPOINT_SCHEMA
-    from nbv.nets import config_to_dict, make_model
+    from nbv.learn.checkpoint import CHECKPOINT_FILE, CHECKPOINT_SCHEMA
+    from nbv.learn.nets import config_to_dict, make_model
 
     with torch.random.fork_rng():
         torch.manual_seed(seed)
@@ -455,11 +455,11 @@ def test_oracle_depth2_scores_are_the_labels_gains(fx):
 def test_learned_strategies_see_the_datasets_inputs(fx, models_dir, tmp_path):
     """What a learned strategy feeds its network equals what the dataset reader builds
     from a shard on disk: the samples of two views are written as a samples file and
-    a shard (``nbv.shards.write_shard``), read back with ``ShardDataset``, and each
+    a shard (``nbv.learn.shards.write_shard``), read back with ``ShardDataset``, and each
     shard sample's state is rebuilt from the provenance the shard stores."""
-    from nbv.inputs import ShardDataset
-    from nbv.samplefile import read_samples, write_samples
-    from nbv.shards import read_shard, write_shard
+    from nbv.history.samplefile import read_samples, write_samples
+    from nbv.learn.inputs import ShardDataset
+    from nbv.learn.shards import read_shard, write_shard
 
     room = fx["room"]
     out = process_views(fx["ctx"], [41, 48])
@@ -523,7 +523,7 @@ def test_ours_by_default_is_the_onpolicy_model():
     paper-recipe model did better), else the best learned model other than CNN5D."""
     from types import SimpleNamespace as NS
 
-    from nbv.explore_report import pick_ours
+    from nbv.explore.analysis import pick_ours
 
     s = {"CNN2D": NS(final_mean=0.9), "CNN5D": NS(final_mean=0.8),
          "CNN5D@r1": NS(final_mean=0.7), "CNN5D@r2": NS(final_mean=0.75), "BaseGain": NS(final_mean=1)}
@@ -628,7 +628,7 @@ def traj_views(eps, name, start):
 
 def test_findings_list_paired_differences_of_the_learned_models(tmp_path):
     """Each learned model against CNN5D, BaseGain and OracleDepth2, ours first."""
-    from nbv.explore_report import findings_md
+    from nbv.explore.analysis import findings_md
 
     finals = {"OracleDepth2": (0.9, 0.9), "BaseGain": (0.8, 0.7), "CNN5D": (0.5, 0.6),
               "CNN2D": (0.7, 0.9), "CNNDepth": (0.2, 0.3)}
@@ -663,11 +663,11 @@ def test_stage_end_to_end(tmp_path, params, small_camera):
     """The explore stage on a held-out procedural room rendered at 80 x 60 pixels."""
     import yaml
 
-    from nbv import design
-    from nbv.frames import FRAMES_FILE, read_frames, write_frames
-    from nbv.room_volume import DOME_FILE, room_volume, write_dome
-    from nbv.samplefile import SAMPLES_FILE, schema, write_samples
-    from nbv.scenes import write_scene
+    from nbv.common import design
+    from nbv.history.room_volume import DOME_FILE, room_volume, write_dome
+    from nbv.history.samplefile import SAMPLES_FILE, schema, write_samples
+    from nbv.scenes.build import write_scene
+    from nbv.scenes.frames import FRAMES_FILE, read_frames, write_frames
     from stages.explore import main
 
     room = "room_003"
@@ -709,7 +709,7 @@ def test_stage_end_to_end(tmp_path, params, small_camera):
 # --------------------------------------------------------------------------- #
 def scratch_state(fx, frames):
     """The state of ``frames`` integrated one by one from scratch (numba traversal)."""
-    from nbv.volume import empty_state, integrate
+    from nbv.history.volume import empty_state, integrate
 
     room = fx["room"]
     state = empty_state(room.grid, room.obs.sphere_free)
@@ -724,7 +724,7 @@ def test_oracle_depth_k_equals_integrating_from_scratch(fx, k):
     """OracleDepth (k = 1) and OracleDepth3: the gain of direction m is the growth of
     the occupied voxels when the views k moves ahead (each move made again from the
     view reached) are integrated from scratch into the history's state."""
-    from nbv.volume import OCCUPIED
+    from nbv.history.volume import OCCUPIED
 
     room, g = fx["room"], fx["graph"]
     oracle = OracleDepth(k)
@@ -756,8 +756,8 @@ def test_combgain_entropy_equals_a_numpy_loop(fx, models_dir):
     """CombGain's gain at the view j = move[v, m]: the mean over its utility-map rays
     (every 6th row and column here) of the unknown voxels each ray walks through,
     within 5.5 m, before its first occupied voxel, counted with the numpy traversal."""
-    from nbv.utility import map_rays_cam
-    from nbv.volume import OCCUPIED, UNKNOWN, traverse_reference
+    from nbv.history.utility import map_rays_cam
+    from nbv.history.volume import OCCUPIED, UNKNOWN, traverse_reference
 
     room, g = fx["room"], fx["graph"]
     (cg,), skipped = build_strategies(("CombGain",), explore_cfg(combgain_ray_stride=6),

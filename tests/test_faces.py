@@ -6,10 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from nbv.frames import DEPTH_STEP_M, quantise_depth
-from nbv.render import render_views
-from nbv.views import make_view_graph
-from nbv.volume import (
+from nbv.history.volume import (
     FREE,
     HIT_BACKOFF_M,
     OCCUPIED,
@@ -22,6 +19,9 @@ from nbv.volume import (
     ray_ends,
     sphere_free_voxels,
 )
+from nbv.scenes.frames import DEPTH_STEP_M, quantise_depth
+from nbv.scenes.render import render_views
+from nbv.scenes.views import make_view_graph
 
 V = 0.05
 

@@ -1,5 +1,5 @@
 """Houses: a mesh holding several rooms becomes one pipeline room per capture centre
-(``nbv.houses``): storeys, centres proposed room by room, the config's house rooms, and
+(``nbv.scenes.houses``): storeys, centres proposed room by room, the config's house rooms, and
 ``dvc repro`` from a house to its rooms' renders."""
 
 from __future__ import annotations
@@ -15,10 +15,10 @@ import pytest
 import trimesh
 import yaml
 
-from nbv.config_data import ConfigError, load_data_params
-from nbv.houses import house_room_scene, propose_centres, storeys, write_house
-from nbv.scenefile import SceneError, load_mesh_file
-from nbv.scenes import _raycaster, validate_centre
+from nbv.common.config_data import ConfigError, load_data_params
+from nbv.scenes.build import _raycaster, validate_centre
+from nbv.scenes.houses import house_room_scene, propose_centres, storeys, write_house
+from nbv.scenes.scenefile import SceneError, load_mesh_file
 
 from . import tiny_project
 from .conftest import ROOT
@@ -130,7 +130,7 @@ def test_house_rooms_are_checked_naming_the_key(tmp_path):
 
 
 def test_a_house_room_past_the_houses_centres_is_refused(tmp_path):
-    from nbv.houses import HouseFolder
+    from nbv.scenes.houses import HouseFolder
 
     mesh = two_room_house(1)
     meta = {"house": "h", "centres_m": [[2.0, 2.0, 1.5]], "rooms": ["h_0"],
@@ -168,11 +168,11 @@ def test_dvc_repro_turns_a_house_into_its_rooms(tmp_path):
     assert (work / "data" / "renders" / "two_3" / "render.h5").is_file()
     assert not (work / "data" / "scenes" / "two_0").exists()  # only what was asked
     assert ran == {"houses@two", "scenes_house@two_3", "render@two_3"}
-    cli = subprocess.run([sys.executable, "-m", "nbv.cli", "houses", "two"], cwd=work,
+    cli = subprocess.run([sys.executable, "-m", "nbv.app.cli", "houses", "two"], cwd=work,
                          capture_output=True, text=True, env=tiny_project.ENV)
     assert cli.returncode == 0, cli.stderr
     assert "two_2: {house: two, centre: 2}" in cli.stdout
-    cli = subprocess.run([sys.executable, "-m", "nbv.cli", "show-room", "two"], cwd=work,
+    cli = subprocess.run([sys.executable, "-m", "nbv.app.cli", "show-room", "two"], cwd=work,
                          capture_output=True, text=True, env=tiny_project.ENV)
     assert cli.returncode == 0, cli.stderr
     assert (work / "plots" / "two_plan.png").stat().st_size > 0
@@ -181,7 +181,7 @@ def test_dvc_repro_turns_a_house_into_its_rooms(tmp_path):
 def test_a_centre_belongs_to_the_floor_below_it():
     """A centre 1.5 m above the ground floor is nearer the upper floor (2.7 m) than its
     own; it is the ground floor's (the plan draws it there)."""
-    from nbv.houses import centre_storeys
+    from nbv.scenes.houses import centre_storeys
 
     assert centre_storeys([[0, 0, 1.5], [0, 0, 4.2], [0, 0, 2.69], [0, 0, -1.0]],
                           [0.0, 2.7]) == [0, 1, 0, 0]

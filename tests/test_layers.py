@@ -9,27 +9,24 @@ import yaml
 from .conftest import ROOT
 from .importgraph import closure, cycles, graph, runs_code, stage_entry
 
-# docs/architecture.md: a module may import modules of its own layer or below.
-LAYERS = {
-    0: ["nbv", "nbv.camera", "nbv.names", "nbv.io", "nbv.runner", "nbv.design"],
-    1: ["nbv.config_data", "nbv.config"],
-    2: ["nbv.views", "nbv.scenefile", "nbv.scenes", "nbv.procedural", "nbv.render",
-        "nbv.houses"],
-    3: ["nbv.volume", "nbv.utility", "nbv.oracle", "nbv.room_volume"],
-    4: ["nbv.frames", "nbv.samplefile", "nbv.samples", "nbv.onpolicyfile", "nbv.shards",
-        "nbv.dataset", "nbv.inputs"],
-    5: ["nbv.nets", "nbv.resnet", "nbv.checkpoint", "nbv.train", "nbv.evaluate"],
-    6: ["nbv.explore_room", "nbv.strategies", "nbv.explore", "nbv.explore_report",
-        "nbv.compare", "nbv.onpolicy"],
-    7: ["nbv.cli", "nbv.inspect_cmd", "nbv.viz", "nbv.ablations"],
-    8: ["stages", "stages._common", "stages.scenes", "stages.houses", "stages.house_room",
-        "stages.render", "stages.samples",
-        "stages.dataset", "stages.train", "stages.evaluate", "stages.explore",
-        "stages.compare", "stages.onpolicy_start", "stages.onpolicy", "stages.dataset_onpolicy",
-        "stages.train_onpolicy"],
-}
-LAYER_OF = {m: k for k, ms in LAYERS.items() for m in ms}
-LEAVES = ["nbv.camera", "nbv.names", "nbv.io", "nbv.runner", "nbv.design"]
+# docs/architecture.md: the phases of the pipeline as packages, in the order data walks
+# through them; a module may import modules of its own layer or below. ``nbv.common``
+# holds two layers: the leaves, and the configuration that imports only them.
+LEAVES = ["nbv.common.camera", "nbv.common.names", "nbv.common.io", "nbv.common.runner",
+          "nbv.common.design"]
+CONFIG = ["nbv.common.config_data", "nbv.common.config"]
+PHASES = {2: "nbv.scenes", 3: "nbv.history", 4: "nbv.learn", 5: "nbv.explore", 6: "nbv.app",
+          7: "stages"}
+
+
+def _layer_of(modules) -> dict[str, int]:
+    """{module: layer} for every module that has one (a module of no phase has none)."""
+    out = {m: 0 for m in ["nbv", "nbv.common", *LEAVES]} | {m: 1 for m in CONFIG}
+    for m in modules:
+        for layer, pkg in PHASES.items():
+            if m == pkg or m.startswith(pkg + "."):
+                out[m] = layer
+    return out
 
 
 @pytest.fixture(scope="module")
@@ -38,15 +35,24 @@ def project():
 
 
 def test_every_module_has_a_layer(project):
+    """Every module lives in a phase package (or is a leaf or the configuration)."""
     mods, _ = project
-    assert sorted(set(mods) - set(LAYER_OF)) == [], "add new modules to LAYERS and the doc"
-    assert sorted(set(LAYER_OF) - set(mods)) == []
+    layer_of = _layer_of(mods)
+    assert sorted(set(mods) - set(layer_of)) == [], "put new modules in a phase package"
+    assert sorted(set(layer_of) - set(mods)) == []
+
+
+def test_the_packages_are_the_phases(project):
+    mods, _ = project
+    packages = sorted(m for m, p in mods.items() if p.name == "__init__.py")
+    assert packages == sorted(["nbv", "nbv.common", *PHASES.values()])
 
 
 def test_no_module_imports_a_higher_layer(project):
-    _, g = project
-    upward = [f"{m} (layer {LAYER_OF[m]}) imports {d} (layer {LAYER_OF[d]})"
-              for m in sorted(g) for d in sorted(g[m]) if LAYER_OF[d] > LAYER_OF[m]]
+    mods, g = project
+    layer = _layer_of(mods)
+    upward = [f"{m} (layer {layer[m]}) imports {d} (layer {layer[d]})"
+              for m in sorted(g) for d in sorted(g[m]) if layer[d] > layer[m]]
     assert upward == []
 
 
@@ -56,24 +62,28 @@ def test_no_import_cycles(project):
 
 def test_leaves_and_config_import_nothing_of_ours_beyond_the_leaves(project):
     _, g = project
+    top = {"nbv", "nbv.common"}
     for m in LEAVES:
-        assert g[m] - {"nbv"} == set(), m
-    assert g["nbv.config_data"] - {"nbv"} <= {"nbv.camera"}
-    assert g["nbv.config"] - {"nbv"} <= {"nbv.config_data", "nbv.camera", "nbv.names"}
+        assert g[m] - top == set(), m
+    assert g["nbv.common.config_data"] - top <= {"nbv.common.camera"}
+    assert g["nbv.common.config"] - top <= {"nbv.common.config_data", "nbv.common.camera",
+                                            "nbv.common.names"}
 
 
 def test_data_stages_do_not_run_the_learning_configuration(project):
-    """A new train or explore parameter (nbv/config.py) must not rerun render or samples."""
+    """A new train or explore parameter (nbv/common/config.py) must not rerun render or samples."""
     _, g = project
     for stage in ("stages.scenes", "stages.render", "stages.samples"):
-        assert "nbv.config" not in closure(g, stage), stage
+        assert "nbv.common.config" not in closure(g, stage), stage
 
 
-def test_the_layers_are_documented():
+def test_the_layers_are_documented(project):
+    """docs/architecture.md names every package and module (``learn.train``)."""
+    mods, _ = project
     text = (ROOT / "docs" / "architecture.md").read_text()
-    for m in LAYER_OF:
-        if m.startswith("nbv."):
-            assert f"`{m.removeprefix('nbv.')}`" in text, m
+    missing = [m for m in _layer_of(mods)
+               if m.startswith("nbv.") and f"`{m.removeprefix('nbv.')}`" not in text]
+    assert missing == []
 
 
 def _stages():

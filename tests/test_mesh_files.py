@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from nbv.render import make_renderer
-from nbv.scenefile import load_mesh_file
+from nbv.scenes.render import make_renderer
+from nbv.scenes.scenefile import load_mesh_file
 
 from .conftest import box_room
 
@@ -116,7 +116,7 @@ def test_glb_scene_graph_loads_as_the_ply(house_files):
 
 def test_glb_renders_the_same_depth_as_the_ply(house_files, small_camera):
     glb, ply, _ = house_files
-    from nbv.views import outward_rotations
+    from nbv.scenes.views import outward_rotations
 
     T = np.eye(4)
     d = np.array([0.6, 0.3, -0.45])  # down towards the table and a chair

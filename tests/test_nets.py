@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from nbv.inputs import n_channels
-from nbv.names import CNN_MODELS, MLP_MODELS, MODEL_INPUTS
-from nbv.nets import (
+from nbv.common.names import CNN_MODELS, MLP_MODELS, MODEL_INPUTS
+from nbv.learn.inputs import n_channels
+from nbv.learn.nets import (
     ExHistCNN,
     ExHistMLP,
     MLPConfig,
@@ -17,7 +17,7 @@ from nbv.nets import (
     model_from_config,
     net_config,
 )
-from nbv.resnet import (
+from nbv.learn.resnet import (
     FEATURE_DIM,
     MissingWeights,
     ResNet,
@@ -198,7 +198,7 @@ def test_every_model_has_a_builder():
 def test_imagenet_weights_offline_is_an_error_naming_the_key(tmp_path, monkeypatch):
     import urllib.error
 
-    from nbv import resnet as resnet_mod
+    from nbv.learn import resnet as resnet_mod
 
     monkeypatch.setenv("TORCH_HOME", str(tmp_path))
     calls = []
@@ -216,7 +216,7 @@ def test_imagenet_weights_offline_is_an_error_naming_the_key(tmp_path, monkeypat
 
 
 def test_imagenet_weights_are_fetched_once_into_the_hub_cache(tmp_path, monkeypatch):
-    from nbv import resnet as resnet_mod
+    from nbv.learn import resnet as resnet_mod
 
     monkeypatch.setenv("TORCH_HOME", str(tmp_path))
     calls = []
@@ -233,9 +233,9 @@ def test_imagenet_weights_are_fetched_once_into_the_hub_cache(tmp_path, monkeypa
 
 
 def test_dropout_mask_rate_scale_and_seed():
-    """nbv.nets.Dropout: drops round(256 p) / 256 of the elements, scales the rest so
+    """nbv.learn.nets.Dropout: drops round(256 p) / 256 of the elements, scales the rest so
     that the mean is kept, follows torch's seed, and is the identity in eval mode."""
-    from nbv.nets import Dropout
+    from nbv.learn.nets import Dropout
 
     x = torch.ones(64, 32, 32, 32).contiguous(memory_format=torch.channels_last)
     layer = Dropout(0.2).train()

@@ -1,4 +1,4 @@
-"""On-policy samples (nbv.onpolicy): states of real runs, labelled and recomputable.
+"""On-policy samples (nbv.explore.onpolicy): states of real runs, labelled and recomputable.
 
 The fixture is the procedural room_000 (a training room) rendered at 80 x 60 pixels on
 the default 642-view sphere, observed at pixel stride 1; learned policies are randomly
@@ -11,11 +11,15 @@ import json
 import numpy as np
 import pytest
 
-from nbv.config import ConfigError, Onpolicy, from_dict, load_params
-from nbv.explore import run_episode
-from nbv.explore_room import make_room
-from nbv.onpolicy import collect_room, collect_round, round_starts
-from nbv.onpolicyfile import (
+from nbv.common.config import ConfigError, Onpolicy, from_dict, load_params
+from nbv.explore.onpolicy import collect_room, collect_round, round_starts
+from nbv.explore.room import make_room
+from nbv.explore.simulate import run_episode
+from nbv.explore.strategies import Strategy, build_strategies
+from nbv.history.oracle import label_from_gains
+from nbv.history.samples import reference_sample, view_inputs
+from nbv.history.utility import DEFAULT_MAP, INPUT_SIZE, utility_input
+from nbv.learn.onpolicyfile import (
     ONPOLICY_SCHEMA,
     OnpolicyError,
     mask_bytes,
@@ -26,10 +30,6 @@ from nbv.onpolicyfile import (
     unpack_views,
     write_onpolicy,
 )
-from nbv.oracle import label_from_gains
-from nbv.samples import reference_sample, view_inputs
-from nbv.strategies import Strategy, build_strategies
-from nbv.utility import DEFAULT_MAP, INPUT_SIZE, utility_input
 
 from .conftest import write_params
 from .test_explore import one_torch_thread, small_room, write_random_checkpoint  # noqa: F401
@@ -118,7 +118,7 @@ def test_every_decision_state_is_kept_once(collected):
 
 def test_a_stored_state_recomputes_from_its_provenance(fx, collected):
     """From the mask alone (the depth frames integrated from scratch,
-    ``nbv.samples.reference_sample``): the same gains, label, ties, utility map and
+    ``nbv.history.samples.reference_sample``): the same gains, label, ties, utility map and
     input; the depth inputs are the samples stage's; and rerunning the run named by
     (policy, start, seed) for ``step`` moves reaches the same view and visited set."""
     a, room = collected["arrays"], fx["room"]
@@ -270,7 +270,7 @@ def test_a_design_ablation_room_collects_and_writes_its_shapes(fx, params, tmp_p
     """Under the one-step field of view and 32 x 32 inputs (an ablation's samples), the
     states' maps and inputs take those shapes, match a recomputation, and the file,
     which records the settings, is written and read back."""
-    from nbv.utility import MapGeometry, utility_map_reference
+    from nbv.history.utility import MapGeometry, utility_map_reference
 
     geometry = MapGeometry.of([82.8, 72.0], 0.9)
     r = fx["room"]
@@ -299,7 +299,7 @@ def test_a_design_ablation_room_collects_and_writes_its_shapes(fx, params, tmp_p
 def test_rounds_aggregate(tmp_path, fx, models_dir, params, monkeypatch):
     """r0 copies the first round's models; r1 runs OracleDepth2 and CNN5D@r0; r2 runs
     the model of models_onpolicy/r1 and keeps r1's files."""
-    import nbv.onpolicy as onpolicy
+    import nbv.explore.onpolicy as onpolicy
 
     monkeypatch.setattr(onpolicy, "load_room", lambda name, *a, **k: fx["room"])
     cfg = dataclasses.replace(params.onpolicy, rooms=("room_000",), starts=1, steps=6,
@@ -362,7 +362,7 @@ def test_revisit_rule_of_the_runs(fx):
 def test_round_files_do_not_depend_on_the_workers(tmp_path, fx, models_dir, params, monkeypatch):
     """onpolicy.jobs changes where a round's runs compute, not its files: the same bytes
     (the parameter hash takes jobs as 1, as the samples stage does)."""
-    import nbv.onpolicy as onpolicy
+    import nbv.explore.onpolicy as onpolicy
 
     monkeypatch.setattr(onpolicy, "load_room", lambda name, *a, **k: fx["room"])
     start_rounds(models_dir, params.onpolicy.first_policies, tmp_path / "m0", tmp_path / "d0")

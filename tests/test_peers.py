@@ -3,11 +3,8 @@
 import numpy as np
 import pytest
 
-from nbv.camera import Camera
-from nbv.render import render_views
-from nbv.scenes import build_scene
-from nbv.views import make_view_graph
-from nbv.volume import (
+from nbv.common.camera import Camera
+from nbv.history.volume import (
     FREE,
     OCCUPIED,
     UNKNOWN,
@@ -17,6 +14,9 @@ from nbv.volume import (
     ray_ends,
     sphere_free_voxels,
 )
+from nbv.scenes.build import build_scene
+from nbv.scenes.render import render_views
+from nbv.scenes.views import make_view_graph
 
 # The peers' room is moved off the voxel lattice: as generated, its floor and the walls
 # through its origin lie on lattice faces, where our traversal's back-off puts each in

@@ -12,8 +12,8 @@ import time
 import pytest
 import yaml
 
-from nbv.frames import read_frames
-from nbv.samplefile import read_samples
+from nbv.history.samplefile import read_samples
+from nbv.scenes.frames import read_frames
 
 from .conftest import ROOT
 

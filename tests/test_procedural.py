@@ -1,4 +1,4 @@
-"""Tests of the procedural room generator (nbv/procedural.py)."""
+"""Tests of the procedural room generator (nbv/scenes/procedural.py)."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ import pytest
 import shapely
 from shapely.geometry import LineString, Point, Polygon
 
-from nbv.config import Procedural
-from nbv.procedural import FURNITURE_KINDS, generate_room
-from nbv.scenes import min_capture_clearance_m
+from nbv.common.config import Procedural
+from nbv.scenes.build import min_capture_clearance_m
+from nbv.scenes.procedural import FURNITURE_KINDS, generate_room
 
 CFG = Procedural(side_m=(3.5, 7.0), height_m=(2.5, 3.0), n_furniture=(6, 10),
                  wall_thickness_m=0.1, clearance_m=0.6)
@@ -271,13 +271,13 @@ def test_bad_parameters():
 def test_built_rooms_keep_the_lattice_faces_and_each_occupies_one_layer(params, small_camera):
     """build_scene keeps the generator's room as generated (no offset): its floor at
     z = 0 and its walls through the origin lie on faces of the 5 cm lattice, and
-    integrated (42 views, the back-off of nbv.volume.HIT_BACKOFF_M) each of them
+    integrated (42 views, the back-off of nbv.history.volume.HIT_BACKOFF_M) each of them
     occupies only the voxel layer on the room's side (cell 0), never the one behind
     it (cell -1), where float rounding put about half of their hits before."""
-    from nbv.render import render_views
-    from nbv.scenes import build_scene, procedural_seed
-    from nbv.views import make_view_graph
-    from nbv.volume import OCCUPIED, make_grid, observe_frames, sphere_free_voxels
+    from nbv.history.volume import OCCUPIED, make_grid, observe_frames, sphere_free_voxels
+    from nbv.scenes.build import build_scene, procedural_seed
+    from nbv.scenes.render import render_views
+    from nbv.scenes.views import make_view_graph
 
     scene = build_scene("room_001", params)
     assert "generator_offset_m" not in scene.provenance

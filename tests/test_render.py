@@ -4,8 +4,9 @@ import h5py
 import numpy as np
 import pytest
 
-from nbv.camera import Camera
-from nbv.frames import (
+from nbv.common.camera import Camera
+from nbv.scenes.build import load_mesh_file
+from nbv.scenes.frames import (
     DEPTH_STEP_M,
     FramesError,
     decode_depth,
@@ -14,9 +15,8 @@ from nbv.frames import (
     read_frames,
     write_frames,
 )
-from nbv.render import make_renderer, render_views
-from nbv.scenes import load_mesh_file
-from nbv.views import make_view_graph
+from nbv.scenes.render import make_renderer, render_views
+from nbv.scenes.views import make_view_graph
 
 from .conftest import MORSE, box_room
 
@@ -71,7 +71,7 @@ def test_backends_agree_under_1mm(scene, params):
         mesh = load_mesh_file(MORSE)
         centre = np.array([-3.95, 3.15, 1.483])
     else:
-        from nbv.procedural import generate_room
+        from nbv.scenes.procedural import generate_room
 
         room = generate_room([7, 7], params.scenes.procedural, "L", 1.5, 0.35)
         mesh, centre = room.mesh, room.centre_m
@@ -192,7 +192,7 @@ def test_auto_backend_is_pyrender_for_small_meshes_and_open3d_for_scans(params):
     (README "Render backends"). A named backend is taken as it is."""
     import trimesh
 
-    from nbv.render import AUTO_PYRENDER_MAX_FACES, choose_backend
+    from nbv.scenes.render import AUTO_PYRENDER_MAX_FACES, choose_backend
 
     small = trimesh.creation.box()
     big = trimesh.creation.icosphere(subdivisions=7)  # 327,680 faces

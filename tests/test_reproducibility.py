@@ -17,13 +17,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from nbv.camera import Camera
-from nbv.frames import DEPTH_STEP_M, Frames, quantise_depth
-from nbv.render import render_views
-from nbv.room_volume import room_volume
-from nbv.samples import build_room_samples
-from nbv.scenes import build_scene
-from nbv.views import make_view_graph
+from nbv.common.camera import Camera
+from nbv.history.room_volume import room_volume
+from nbv.history.samples import build_room_samples
+from nbv.scenes.build import build_scene
+from nbv.scenes.frames import DEPTH_STEP_M, Frames, quantise_depth
+from nbv.scenes.render import render_views
+from nbv.scenes.views import make_view_graph
 
 from .conftest import ROOT
 

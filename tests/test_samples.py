@@ -6,15 +6,21 @@ import math
 import numpy as np
 import pytest
 
-from nbv.frames import quantise_depth
-from nbv.oracle import label_from_gains
-from nbv.render import render_views
-from nbv.room_volume import observe_room
-from nbv.samples import RoomContext, process_views, reference_sample, room_samples, view_combinations
-from nbv.scenes import build_scene
-from nbv.utility import DEFAULT_MAP, INPUT_SIZE, MapGeometry, scaled_depth_box, utility_inputs
-from nbv.views import make_view_graph
-from nbv.volume import make_grid, sphere_free_voxels
+from nbv.history.oracle import label_from_gains
+from nbv.history.room_volume import observe_room
+from nbv.history.samples import (
+    RoomContext,
+    process_views,
+    reference_sample,
+    room_samples,
+    view_combinations,
+)
+from nbv.history.utility import DEFAULT_MAP, INPUT_SIZE, MapGeometry, scaled_depth_box, utility_inputs
+from nbv.history.volume import make_grid, sphere_free_voxels
+from nbv.scenes.build import build_scene
+from nbv.scenes.frames import quantise_depth
+from nbv.scenes.render import render_views
+from nbv.scenes.views import make_view_graph
 
 LEVELS = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
 
@@ -134,8 +140,8 @@ def staged(params, small_camera, tmp_path_factory):
     tied and all-zero gains."""
     import dataclasses
 
-    from nbv.frames import FRAMES_FILE, write_frames
-    from nbv.scenes import write_scene
+    from nbv.scenes.build import write_scene
+    from nbv.scenes.frames import FRAMES_FILE, write_frames
 
     root = tmp_path_factory.mktemp("staged")
     scene = build_scene("room_002", params)
@@ -154,7 +160,7 @@ def staged(params, small_camera, tmp_path_factory):
 
 def run_samples_stage(staged, monkeypatch, name: str, **samples_changes):
     import stages.samples as stage
-    from nbv.samplefile import SAMPLES_FILE, read_samples
+    from nbv.history.samplefile import SAMPLES_FILE, read_samples
 
     monkeypatch.setattr("stages.samples.load_data_params",
                         lambda path: staged["params"](**samples_changes))
@@ -198,7 +204,7 @@ def test_fast_path_at_the_default_pixel_stride(staged, flagged, small_camera):
 
 
 def test_tie_break_random_through_the_stage(staged, flagged, monkeypatch):
-    from nbv.samples import room_seed
+    from nbv.history.samples import room_seed
 
     rnd = run_samples_stage(staged, monkeypatch, "random", tie_break="random")
     a = flagged
@@ -250,7 +256,7 @@ def test_dask_path_of_frame_observation(room, small_camera):
 
 
 # --------------------------------------------------------------------------- #
-# The design settings (nbv.design): look-ahead, field of view, input size
+# The design settings (nbv.common.design): look-ahead, field of view, input size
 # --------------------------------------------------------------------------- #
 VIEWS = [0, 18, 48, 42]  # 10, 6, 7 and 8 neighbours; 18 looks straight up
 
@@ -304,7 +310,7 @@ def test_one_step_field_of_view_changes_maps_not_labels(room, default_views, sma
 
 
 def test_input_size_changes_the_inputs_only(room, default_views, small_camera):
-    from nbv.samples import view_inputs
+    from nbv.history.samples import view_inputs
 
     out = process_views(dataclasses.replace(room["ctx"], input_size=32), VIEWS)
     assert "utility" not in out  # derived from the map on reading, at the file's size
@@ -322,8 +328,8 @@ def test_samples_file_stores_packed_maps_and_derives_the_input(tmp_path):
     floats; an nbv-samples/1 file (every key stored) reads the same arrays."""
     import h5py
 
-    from nbv.samplefile import read_rows, read_samples, write_samples
-    from nbv.utility import utility_input
+    from nbv.history.samplefile import read_rows, read_samples, write_samples
+    from nbv.history.utility import utility_input
 
     from .fixtures_samples import synthetic_room_arrays
 
@@ -358,7 +364,7 @@ def test_the_samples_file_does_not_depend_on_the_workers(staged, monkeypatch):
     write the same arrays and the same attributes, the parameter hash included."""
     import h5py
 
-    from nbv.samplefile import SAMPLES_FILE
+    from nbv.history.samplefile import SAMPLES_FILE
 
     one = run_samples_stage(staged, monkeypatch, "jobs1", jobs=1)
     two = run_samples_stage(staged, monkeypatch, "jobs2", jobs=2)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from nbv.scenes import (
+from nbv.scenes.build import (
     SceneError,
     build_scene,
     check_mesh_arrays,
@@ -102,7 +102,7 @@ def test_probe_tells_inside_a_room_from_outside(box_mesh):
 
 
 def test_morse_apartment_gets_a_free_centre(params, tmp_path):
-    from nbv.scenes import min_capture_clearance_m
+    from nbv.scenes.build import min_capture_clearance_m
 
     scene = build_scene("morse", params)
     assert scene.provenance["centre_chosen"] == "automatic"

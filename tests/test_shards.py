@@ -7,10 +7,11 @@ import numpy as np
 import pytest
 import torch
 
-from nbv.inputs import ShardDataset, n_channels
-from nbv.inspect_cmd import main as inspect_main
-from nbv.names import MODEL_INPUTS
-from nbv.shards import (
+from nbv.app.inspect import main as inspect_main
+from nbv.common.names import MODEL_INPUTS
+from nbv.history.utility import triangle_masks
+from nbv.learn.inputs import ShardDataset, n_channels
+from nbv.learn.shards import (
     ATTRS,
     DESIGN_ATTRS,
     SCHEMA,
@@ -20,7 +21,6 @@ from nbv.shards import (
     read_shard,
     write_shard,
 )
-from nbv.utility import triangle_masks
 
 from .conftest import ROOT
 from .fixtures_samples import build_small_dataset
@@ -300,6 +300,7 @@ def test_importing_the_schema_needs_no_torch():
     import subprocess
     import sys
 
-    code = ("import sys, nbv.config, nbv.dataset, nbv.shards, nbv.inputs, nbv.inspect_cmd; "
+    code = ("import sys, nbv.common.config, nbv.learn.dataset, nbv.learn.shards, nbv.learn.inputs, "
+            "nbv.app.inspect; "
             "assert 'torch' not in sys.modules, 'torch imported'")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)

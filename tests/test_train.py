@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 import torch
 
-import nbv.train as train_mod
-from nbv.checkpoint import (
+import nbv.learn.train as train_mod
+from nbv.common.config import ConfigError, from_dict
+from nbv.common.config import Train as TrainConfig
+from nbv.learn.checkpoint import (
     CHECKPOINT_SCHEMA,
     CheckpointError,
     build_model,
@@ -20,11 +22,9 @@ from nbv.checkpoint import (
     predict,
     resolve_device,
 )
-from nbv.config import ConfigError, from_dict
-from nbv.config import Train as TrainConfig
-from nbv.inputs import ArrayData, find_shards
-from nbv.resnet import resnet101
-from nbv.train import SOFT_KEYS, soft_targets, target_loss, train_model
+from nbv.learn.inputs import ArrayData, find_shards
+from nbv.learn.resnet import resnet101
+from nbv.learn.train import SOFT_KEYS, soft_targets, target_loss, train_model
 
 from .conftest import params_section
 
@@ -180,7 +180,7 @@ def test_adam_optimizer_is_used_and_recorded(tmp_path, monkeypatch):
     """train.optimizer: adam steps with torch's Adam at ``lr`` (momentum unused), gives
     other weights than SGD from the same seed, and the checkpoint and metrics.json say
     so."""
-    import nbv.train as nt
+    import nbv.learn.train as nt
     made = []
     real_adam = torch.optim.Adam
 
@@ -414,7 +414,7 @@ def test_find_shards(tmp_path):
 # The stage, without DVC (params and shards replaced by in-memory stand-ins)
 # --------------------------------------------------------------------------- #
 def fake_params(**train_changes):
-    from nbv.config import Evaluate as EvaluateConfig
+    from nbv.common.config import Evaluate as EvaluateConfig
 
     return types.SimpleNamespace(
         base=types.SimpleNamespace(seed=2020, depth_max_m=5.5),
@@ -459,8 +459,8 @@ def test_train_stage(tmp_path, monkeypatch, capsys):
 def test_the_same_checkpoint_is_the_same_bytes_in_another_folder(tmp_path):
     """torch.save names its archive's folder after the file it writes; through the
     atomic temporary file that name would be random."""
-    from nbv.checkpoint import save_checkpoint
-    from nbv.nets import make_model
+    from nbv.learn.checkpoint import save_checkpoint
+    from nbv.learn.nets import make_model
 
     torch.manual_seed(0)
     net = make_model("CNNDepth")

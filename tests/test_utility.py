@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from nbv.camera import Camera
-from nbv.utility import (
+from nbv.common.camera import Camera
+from nbv.history.utility import (
     base_gains,
     half_masks,
     map_angles_deg,
@@ -51,8 +51,8 @@ def test_halves_and_base_gains():
 
 
 def test_four_triangle_channels_zero_outside_their_triangle():
-    """CNN4D's input: the utility input cut into its four triangles (nbv.inputs)."""
-    from nbv.inputs import build_inputs
+    """CNN4D's input: the utility input cut into its four triangles (nbv.learn.inputs)."""
+    from nbv.learn.inputs import build_inputs
 
     img = np.arange(1, 64 * 64 + 1, dtype=np.float32).reshape(64, 64) / 4096
     parts = build_inputs("CNN4D", {"utility": img[None]}, 5.5)[0]
@@ -104,8 +104,14 @@ def test_scaled_depth_box_of_the_default_camera():
 # --------------------------------------------------------------------------- #
 # The ray-traced map on hand-built voxel states with known answers
 # --------------------------------------------------------------------------- #
-from nbv.utility import MAP_H, MAP_W, map_rays_world, utility_map, utility_map_reference  # noqa: E402
-from nbv.volume import FREE, OCCUPIED, UNKNOWN, Grid  # noqa: E402
+from nbv.history.utility import (  # noqa: E402
+    MAP_H,
+    MAP_W,
+    map_rays_world,
+    utility_map,
+    utility_map_reference,
+)
+from nbv.history.volume import FREE, OCCUPIED, UNKNOWN, Grid  # noqa: E402
 
 # Camera forward = world +x, right = world -y, down = world -z.
 LOOK_X = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
@@ -188,7 +194,7 @@ def test_a_ray_grazing_a_voxel_edge_cannot_slip_between_its_two_voxels():
     voxel (-1, -1) into (0, 0) through one of (0, -1) and (-1, 0): with both occupied
     it is blocked (0), with both unknown it sees one (1); an unknown (0, 0) behind two
     occupied ones stays unseen."""
-    from nbv.views import outward_rotations
+    from nbv.scenes.views import outward_rotations
 
     f = np.array([1.0, 1.0, 0.2])
     R = outward_rotations((f / np.linalg.norm(f))[None])[0]

@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from nbv.names import DIRECTIONS
-from nbv.views import NO_MOVE, make_view_graph, outward_rotations
+from nbv.common.names import DIRECTIONS
+from nbv.scenes.views import NO_MOVE, make_view_graph, outward_rotations
 
 from .conftest import CONFORMANCE
 

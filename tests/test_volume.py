@@ -3,9 +3,7 @@
 import numpy as np
 import pytest
 
-from nbv.render import render_views
-from nbv.views import make_view_graph
-from nbv.volume import (
+from nbv.history.volume import (
     FREE,
     OCCUPIED,
     UNKNOWN,
@@ -20,6 +18,8 @@ from nbv.volume import (
     sphere_free_voxels,
     traverse_reference,
 )
+from nbv.scenes.render import render_views
+from nbv.scenes.views import make_view_graph
 
 from .conftest import box_room
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from nbv.scenes import SceneError, build_scene, winding_vote
+from nbv.scenes.build import SceneError, build_scene, winding_vote
 
 from .conftest import assert_mostly_back_faces, box_room, mesh_params
 

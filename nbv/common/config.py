@@ -1,0 +1,472 @@
+"""The whole ``params.yaml``: the learning sections and ``load_params``.
+
+The loader, ``ConfigError`` and the data stages' sections live in ``nbv.common.config_data``
+(re-exported here); this module adds the sections of the dataset, train, evaluate,
+explore and on-policy stages and ``Params``, the whole file with its cross-section checks.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from nbv.common.config_data import (  # noqa: F401  (re-exported: one import for the whole file)
+    DATA_SECTIONS,
+    SECTIONS,
+    Base,
+    Cluster,
+    ConfigError,
+    DataParams,
+    MeshRoom,
+    Procedural,
+    ProceduralRoom,
+    Render,
+    Samples,
+    Scenes,
+    Sphere,
+    _positive,
+    from_dict,
+    load_data_params,
+    read_params_file,
+    section_hash,
+)
+from nbv.common.names import CNN_MODELS, HANDCRAFTED_STRATEGIES, MODELS, is_learned, split_round
+
+ONPOLICY_STRATEGIES = tuple(s for s in HANDCRAFTED_STRATEGIES if s != "CombGain")
+"""Strategies without a model of their own that can make on-policy runs (CombGain reads
+CNNDepth's, which the rounds do not carry)."""
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """The ``dataset`` section of ``params.yaml``."""
+
+    train_rooms: tuple[str, ...]
+    """Rooms whose samples make the dataset; never a room held out for exploration."""
+    split_by: Literal["view", "room", "sample"]
+    """The unit no two splits share. ``view``: every sample of one (room, view) in one
+    split, each room's views cut 70/15/15; ``room``: whole rooms go to one split (needs
+    enough rooms for the fractions to mean something); ``sample``: each class cut
+    70/15/15 sample by sample, the paper's protocol, which puts one view's depth (and
+    overlapping histories) in train, val and test alike."""
+    fractions: tuple[float, float, float]
+    """Train, validation, test; sum to 1 (the paper's 75-15-15 sums to 105)."""
+    cap_per_class: int | None
+    """At most this many samples per class in the whole dataset (the paper: 100000)."""
+    shard_size: int
+    """Samples per shard (the last shard of a split holds the rest)."""
+    compression: Literal["none", "lzf", "gzip"]
+    """Lossless HDF5 filter of the shards (shuffle + Fletcher-32 always on)."""
+
+    def validate(self, key: str) -> None:
+        if not self.train_rooms:
+            raise ConfigError(f"{key}.train_rooms: list at least one room")
+        if len(set(self.train_rooms)) != len(self.train_rooms):
+            raise ConfigError(f"{key}.train_rooms: a room is listed twice: "
+                              f"{list(self.train_rooms)}")
+        if any(f < 0 for f in self.fractions) or not self.fractions[0] > 0:
+            raise ConfigError(f"{key}.fractions: need train > 0 and val, test >= 0, "
+                              f"got {list(self.fractions)}")
+        if abs(sum(self.fractions) - 1.0) > 1e-6:
+            raise ConfigError(f"{key}.fractions: must sum to 1, got {list(self.fractions)} "
+                              f"(sum {sum(self.fractions):g})")
+        if self.cap_per_class is not None and self.cap_per_class < 1:
+            raise ConfigError(f"{key}.cap_per_class: must be >= 1 or null, "
+                              f"got {self.cap_per_class}")
+        if self.shard_size < 1:
+            raise ConfigError(f"{key}.shard_size: must be >= 1, got {self.shard_size}")
+        needed = sum(f > 0 for f in self.fractions)
+        if self.split_by == "room" and len(self.train_rooms) < needed:
+            raise ConfigError(f"{key}.split_by: 'room' needs at least {needed} train rooms "
+                              f"(one per split with a fraction > 0), got "
+                              f"{len(self.train_rooms)}")
+
+
+@dataclass(frozen=True)
+class Train:
+    """How the models are trained (``train`` in params.yaml)."""
+
+    models: tuple[str, ...]
+    """Models to train, each a name of ``nbv.common.names.MODELS``; the DVC foreach list."""
+    epochs: int
+    batch_size: int
+    batch_size_per_model: dict[str, int]
+    """Overrides of ``batch_size`` for some models (the authors: 128 for CNNDepth)."""
+    lr: float
+    """SGD learning rate (the paper: 1e-3)."""
+    momentum: float
+    """SGD momentum (the paper: 0.9)."""
+    device: Literal["auto", "cpu", "cuda"]
+    """auto = CUDA when torch sees a GPU, else the CPU."""
+    num_threads: int
+    """CPU threads for torch (0 = torch's default, one per core)."""
+    max_train_samples: int | None
+    """Train on a seeded random subset of this many samples (null = the whole split)."""
+    max_val_samples: int | None
+    """Validate on a seeded random subset of this many samples (null = the whole split)."""
+    mlp_weights_path: str | None
+    """torchvision resnet101 ImageNet state dict for the MLP models: a local .pth file,
+    ``imagenet`` (torchvision's file, downloaded when online) or null (skip them)."""
+    mlp_input_size: int
+    """Side each 64 x 64 channel is resized to (bilinear) before ResNet-101: 64 = not
+    resized (the paper resizes every input to 64 x 64), 224 = ImageNet's resolution."""
+    target: Literal["hard", "soft"]
+    """What the cross-entropy is taken against: ``hard`` = the OracleDepth2 label (the
+    paper), ``soft`` = a distribution over the four directions derived from the gains
+    (``nbv.learn.train.soft_targets``)."""
+    soft_temperature: float
+    """Temperature of the soft target: softmax of gain / (temperature * best gain) over
+    the directions that exist; small = close to the label, large = close to uniform."""
+    partition: Literal["triangles", "halves"]
+    """The four direction masks of the CNN4D/CNN5D (and MLP4D/MLP5D) utility channels and
+    of BaseGain: the triangles cut by the diagonals (the paper's) or overlapping halves."""
+    seed: int
+    """Training replicate: 0 = each model's seed from ``base.seed`` and its name; k > 0 =
+    another seed for weights, dropout, subsets and shuffles (the data is unchanged)."""
+    lr_schedule: Literal["constant", "cosine"]
+    """``constant`` (the paper) or ``cosine``: lr * (1 + cos(pi t / T)) / 2 at SGD step t
+    of T = epochs x batches an epoch."""
+    patience: int | None
+    """Stop when the validation loss has not improved for this many epochs (null = run
+    every epoch)."""
+    select: Literal["val_acc", "val_loss"]
+    """The epoch kept: the best validation accuracy (the paper) or the lowest loss."""
+    optimizer: Literal["sgd", "adam"]
+    """``sgd`` (the paper: ``lr`` with ``momentum``) or ``adam`` (``lr``, torch's
+    default betas; ``momentum`` unused)."""
+
+    def validate(self, key: str) -> None:
+        if not self.models:
+            raise ConfigError(f"{key}.models: list at least one model")
+        if len(set(self.models)) != len(self.models):
+            raise ConfigError(f"{key}.models: a model is listed twice: {list(self.models)}")
+        known = ", ".join(MODELS)
+        for m in self.models:
+            if m not in MODELS:
+                raise ConfigError(f"{key}.models: unknown model {m!r} (known: {known})")
+        for m, b in self.batch_size_per_model.items():
+            if m not in MODELS:
+                raise ConfigError(f"{key}.batch_size_per_model.{m}: unknown model (known: {known})")
+            if b < 1:
+                raise ConfigError(f"{key}.batch_size_per_model.{m}: must be >= 1, got {b}")
+        for name in ("epochs", "batch_size"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{key}.{name}: must be >= 1, got {getattr(self, name)}")
+        if not self.lr > 0:
+            raise ConfigError(f"{key}.lr: must be > 0, got {self.lr}")
+        if not 0 <= self.momentum < 1:
+            raise ConfigError(f"{key}.momentum: must be in [0, 1), got {self.momentum}")
+        if self.num_threads < 0:
+            raise ConfigError(f"{key}.num_threads: must be >= 0, got {self.num_threads}")
+        for name in ("max_train_samples", "max_val_samples"):
+            v = getattr(self, name)
+            if v is not None and v < 2:
+                raise ConfigError(f"{key}.{name}: must be null or >= 2, got {v}")
+        if not self.soft_temperature > 0:
+            raise ConfigError(f"{key}.soft_temperature: must be > 0, got {self.soft_temperature}")
+        if self.seed < 0:
+            raise ConfigError(f"{key}.seed: must be >= 0, got {self.seed}")
+        if self.patience is not None and self.patience < 1:
+            raise ConfigError(f"{key}.patience: must be null or >= 1, got {self.patience}")
+        if self.mlp_input_size < 32:
+            raise ConfigError(f"{key}.mlp_input_size: must be >= 32 (ResNet-101 downsamples "
+                              f"32 times), got {self.mlp_input_size}")
+
+    def batch_size_for(self, model: str) -> int:
+        return self.batch_size_per_model.get(model, self.batch_size)
+
+
+@dataclass(frozen=True)
+class Evaluate:
+    """How the test split is run (``evaluate`` in params.yaml)."""
+
+    batch_size: int
+    device: Literal["auto", "cpu", "cuda"]
+    """auto = CUDA when torch sees a GPU, else the CPU."""
+    num_threads: int
+    """CPU threads for torch (0 = torch's default, one per core)."""
+    max_test_samples: int | None
+    """Evaluate on a seeded random subset of this many test (and unseen-room) samples
+    (null = all)."""
+    unseen_rooms: tuple[str, ...] | None
+    """Rooms that never entered the dataset whose samples every model is also scored
+    on (balanced like a split); null = the exploration rooms (``explore.rooms``),
+    [] = none."""
+    unseen_per_class: int | None
+    """At most this many unseen-room samples per class (a seeded choice, the same for
+    every model); null = every sample of the rarest class."""
+
+    def validate(self, key: str) -> None:
+        if self.unseen_rooms is not None and len(set(self.unseen_rooms)) != len(self.unseen_rooms):
+            raise ConfigError(f"{key}.unseen_rooms: a room is listed twice: "
+                              f"{list(self.unseen_rooms)}")
+        if self.batch_size < 1:
+            raise ConfigError(f"{key}.batch_size: must be >= 1, got {self.batch_size}")
+        if self.num_threads < 0:
+            raise ConfigError(f"{key}.num_threads: must be >= 0, got {self.num_threads}")
+        if self.unseen_per_class is not None and self.unseen_per_class < 1:
+            raise ConfigError(f"{key}.unseen_per_class: must be null or >= 1, "
+                              f"got {self.unseen_per_class}")
+        if self.max_test_samples is not None and self.max_test_samples < 1:
+            raise ConfigError(f"{key}.max_test_samples: must be null or >= 1, "
+                              f"got {self.max_test_samples}")
+
+
+@dataclass(frozen=True)
+class Explore:
+    """The exploration benchmark (docs/method.md section 10)."""
+
+    rooms: tuple[str, ...]
+    """Rooms held out for exploration: never in the dataset."""
+    starts: tuple[int, ...]
+    """Start views of every run (docs/method.md section 10: horizontal, about 72 degrees apart);
+    each must be a view id of the room's sphere (checked at run time)."""
+    steps: int
+    """Moves per run; coverage is recorded after the start view and after every move."""
+    strategies: tuple[str, ...]
+    """Strategies to run: ``nbv.common.names.HANDCRAFTED_STRATEGIES`` and model names
+    (``models/<name>/model.pt``)."""
+    count_pixel_stride: int
+    """Count casts the depth camera's pixel rays at rows/columns 0, s, 2s, ... of the image."""
+    combgain_ray_stride: int
+    """CombGain's entropy gain walks every s-th row and column of the utility-map rays."""
+    combgain_cnn_weight: float
+    """CombGain = gain / best gain + this weight * CNNDepth's probability: CNNDepth decides
+    between directions whose gains are within this share of the best."""
+    early_step: int
+    """The step at which findings compare "early" exploration speed."""
+    close_margin: float
+    """Two final coverages within this margin count as "close" in the findings."""
+    approach_ratio: float
+    """A final coverage at least this share of OracleDepth2's "approaches" it (findings)."""
+    jobs: int | Literal["auto"]
+    """Worker processes over (room, start) runs (fork); 1 = in-process; ``auto`` = one
+    per core (``workers``). Results do not depend on it; decision timings are comparable
+    between runs of the same worker count on the same machine."""
+    revisits: Literal["allow", "avoid"]
+    """The revisit rule, applied to every strategy alike: ``allow`` = take the
+    best-scored existing move (the paper's protocol); ``avoid`` = the best-scored
+    existing move to a view not visited yet, the best existing move when all are
+    visited."""
+    ours: str | None
+    """The model the ``quality`` metrics compare with the paper-recipe CNN5D (a model
+    of ``strategies``); null = the learned model other than CNN5D with the highest
+    mean final coverage in this run (chosen on the same runs it is then compared on)."""
+
+    @property
+    def workers(self) -> int:
+        """``jobs`` as a count: ``auto`` is the machine's cores (``os.cpu_count``)."""
+        return (os.cpu_count() or 1) if self.jobs == "auto" else self.jobs
+
+    def validate(self, key: str) -> None:
+        if not self.rooms:
+            raise ConfigError(f"{key}.rooms: list at least one room")
+        if not self.starts:
+            raise ConfigError(f"{key}.starts: list at least one start view")
+        if len(set(self.starts)) != len(self.starts):
+            raise ConfigError(f"{key}.starts: a start view is listed twice: {list(self.starts)}")
+        for i, s in enumerate(self.starts):
+            if s < 0:
+                raise ConfigError(f"{key}.starts[{i}]: a view id is >= 0, got {s}")
+        if not self.strategies:
+            raise ConfigError(f"{key}.strategies: list at least one strategy")
+        if len(set(self.strategies)) != len(self.strategies):
+            raise ConfigError(f"{key}.strategies: a strategy is listed twice: "
+                              f"{list(self.strategies)}")
+        known = (*HANDCRAFTED_STRATEGIES, *MODELS)
+        for name in self.strategies:
+            model, round_name = split_round(name)
+            if round_name and model in CNN_MODELS:
+                continue  # an on-policy round's model: Params.validate checks the round
+            if name not in known:
+                raise ConfigError(f"{key}.strategies: unknown strategy {name!r} (known: "
+                                  f"{', '.join(known)}, or <CNN model>@<on-policy round>)")
+        for name in ("steps", "count_pixel_stride", "combgain_ray_stride",
+                     *(("jobs",) if self.jobs != "auto" else ())):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{key}.{name}: must be >= 1, got {getattr(self, name)}")
+        if not 0 <= self.early_step <= self.steps:
+            raise ConfigError(f"{key}.early_step: must be in 0..steps ({self.steps}), "
+                              f"got {self.early_step}")
+        if not 0 <= self.close_margin <= 1:
+            raise ConfigError(f"{key}.close_margin: must be in [0, 1], got {self.close_margin}")
+        if self.combgain_cnn_weight < 0:
+            raise ConfigError(f"{key}.combgain_cnn_weight: must be >= 0, "
+                              f"got {self.combgain_cnn_weight}")
+        if not 0 < self.approach_ratio <= 1:
+            raise ConfigError(f"{key}.approach_ratio: must be in (0, 1], got {self.approach_ratio}")
+        if self.ours is not None:
+            if not is_learned(self.ours):
+                raise ConfigError(f"{key}.ours: {self.ours!r} is not a model (known: "
+                                  f"{', '.join(MODELS)}) or null")
+            if self.ours == "CNN5D":
+                raise ConfigError(f"{key}.ours: CNN5D is the paper-recipe model ours is "
+                                  "compared with; name another model or null")
+            if self.ours not in self.strategies:
+                raise ConfigError(f"{key}.ours: {self.ours!r} is not in {key}.strategies")
+
+
+ROUND0 = "r0"
+"""The round before the first: the paper-recipe models of ``models/``, no on-policy samples."""
+
+
+@dataclass(frozen=True)
+class Onpolicy:
+    """Training states from the policies' own runs in the training rooms (dataset
+    aggregation, DAgger: Ross et al. 2011; README "On-policy samples")."""
+
+    rooms: tuple[str, ...] | None
+    """Rooms the runs visit; null = ``dataset.train_rooms``. Training rooms only: never
+    an exploration room (``explore.rooms``) or an unseen room of ``evaluate``."""
+    rounds: dict[str, str]
+    """The unrolled rounds, in order, each naming the round before it (``r0`` for the
+    first): the DVC stages' paths need the name, so it must be the previous entry.
+    Empty (``{}``): no on-policy round runs (``nbv.app.ablations.restrict``)."""
+    first_policies: tuple[str, ...]
+    """The first round's policies: strategies that need no model (OracleDepth2: the
+    expert's trajectories) and/or CNN models of ``train.models`` (``models/<name>``)."""
+    model: str
+    """The CNN trained on each round's mix (``models_onpolicy/<round>/<model>``); the
+    policy of the round after it."""
+    starts: int
+    """Start views per room and round, drawn without replacement from every view of the
+    sphere with a generator seeded by (base.seed, room, round)."""
+    steps: int
+    """Moves per run; the state of each of the ``steps`` decisions is a sample."""
+    share: float
+    """The on-policy samples' share of every class in every split of the mixed dataset."""
+    revisits: Literal["allow", "avoid"]
+    """The revisit rule of the runs (``nbv.explore.simulate``; ``explore.revisits`` is the
+    benchmark's own, so that measuring the benchmark both ways retrains nothing)."""
+    jobs: int | Literal["auto"]
+    """Worker processes over a room's start views (fork); 1 = in-process; ``auto`` = one
+    per core (``workers``). The samples do not depend on it."""
+
+    @property
+    def workers(self) -> int:
+        """``jobs`` as a count: ``auto`` is the machine's cores (``os.cpu_count``)."""
+        return (os.cpu_count() or 1) if self.jobs == "auto" else self.jobs
+
+    def validate(self, key: str) -> None:
+        before = ROUND0  # no rounds ({}): only r0, the paper-recipe models (the ablations)
+        for name, prev in self.rounds.items():
+            if name == ROUND0 or not name.replace("_", "").replace("-", "").isalnum():
+                raise ConfigError(f"{key}.rounds.{name}: use letters, digits, '_' and '-' "
+                                  f"(names become folder names), not {ROUND0!r}")
+            if prev != before:
+                raise ConfigError(f"{key}.rounds.{name}: must name the round before it, "
+                                  f"{before!r} (got {prev!r})")
+            before = name
+        if not self.first_policies:
+            raise ConfigError(f"{key}.first_policies: list at least one policy")
+        if len(set(self.first_policies)) != len(self.first_policies):
+            raise ConfigError(f"{key}.first_policies: a policy is listed twice: "
+                              f"{list(self.first_policies)}")
+        known = (*ONPOLICY_STRATEGIES, *CNN_MODELS)
+        for name in self.first_policies:
+            if name not in known:
+                raise ConfigError(f"{key}.first_policies: {name!r} cannot be a policy here "
+                                  f"(known: {', '.join(known)})")
+        if self.model not in CNN_MODELS:
+            raise ConfigError(f"{key}.model: expected a CNN model ({', '.join(CNN_MODELS)}), "
+                              f"got {self.model!r}")
+        for name in ("starts", "steps", *(("jobs",) if self.jobs != "auto" else ())):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{key}.{name}: must be >= 1, got {getattr(self, name)}")
+        if not 0 <= self.share <= 1:
+            raise ConfigError(f"{key}.share: must be in [0, 1], got {self.share}")
+
+    def policies(self, round_name: str) -> tuple[str, ...]:
+        """The policies of a round: ``first_policies`` in the first, ``model`` after."""
+        return self.first_policies if self.rounds[round_name] == ROUND0 else (self.model,)
+
+
+@dataclass(frozen=True)
+class Params(DataParams):
+    """The whole ``params.yaml``: the data stages' sections (``DataParams``) and the
+    learning sections."""
+
+    dataset: Dataset
+    train: Train
+    evaluate: Evaluate
+    explore: Explore
+    onpolicy: Onpolicy
+
+    def validate(self, key: str) -> None:
+        super().validate(key)
+        for section, listed in (("dataset.train_rooms", self.dataset.train_rooms),
+                                ("explore.rooms", self.explore.rooms),
+                                ("evaluate.unseen_rooms", self.evaluate.unseen_rooms or ())):
+            for name in listed:
+                if name not in self.rooms:
+                    raise ConfigError(f"{section}: {name!r} is not in rooms {list(self.rooms)}")
+        both = set(self.dataset.train_rooms) & set(self.explore.rooms)
+        if both:
+            raise ConfigError(f"dataset.train_rooms: {sorted(both)[0]!r} is also an exploration "
+                              "room (explore.rooms); held-out rooms never enter the dataset")
+        both = set(self.dataset.train_rooms) & set(self.unseen_rooms)
+        if both:
+            raise ConfigError(f"evaluate.unseen_rooms: {sorted(both)[0]!r} is a training room "
+                              "(dataset.train_rooms); unseen rooms never enter the dataset")
+        check_onpolicy_rooms(self.onpolicy_rooms, self.explore.rooms, self.unseen_rooms,
+                             self.dataset.train_rooms)
+        for name in self.onpolicy.first_policies:
+            if name in CNN_MODELS and name not in self.train.models:
+                raise ConfigError(f"onpolicy.first_policies: {name!r} is not trained "
+                                  f"(train.models: {list(self.train.models)})")
+        for name in self.explore.strategies:
+            model, round_name = split_round(name)
+            if round_name is None:
+                continue
+            if round_name not in self.onpolicy.rounds:
+                raise ConfigError(f"explore.strategies: {name!r} names no on-policy round "
+                                  f"(onpolicy.rounds: {list(self.onpolicy.rounds)})")
+            if model != self.onpolicy.model:
+                raise ConfigError(f"explore.strategies: {name!r}: the on-policy rounds train "
+                                  f"{self.onpolicy.model} (onpolicy.model), not {model}")
+
+    @property
+    def onpolicy_rooms(self) -> tuple[str, ...]:
+        """The rooms the on-policy runs visit (``onpolicy.rooms``, null = the training rooms)."""
+        if self.onpolicy.rooms is None:
+            return tuple(self.dataset.train_rooms)
+        return tuple(self.onpolicy.rooms)
+
+    @property
+    def unseen_rooms(self) -> tuple[str, ...]:
+        """The rooms the evaluate stage scores besides the test split (``evaluate.unseen_rooms``,
+        null = ``explore.rooms``)."""
+        if self.evaluate.unseen_rooms is None:
+            return tuple(self.explore.rooms)
+        return tuple(self.evaluate.unseen_rooms)
+
+
+def check_onpolicy_rooms(rooms, explore_rooms, unseen_rooms, train_rooms) -> None:
+    """ConfigError naming ``onpolicy.rooms`` unless every room is a training room and
+    none is an exploration room or an unseen room of the evaluate stage."""
+    if len(set(rooms)) != len(rooms):
+        raise ConfigError(f"onpolicy.rooms: a room is listed twice: {list(rooms)}")
+    for name in rooms:
+        if name in explore_rooms:
+            raise ConfigError(f"onpolicy.rooms: {name!r} is an exploration room "
+                              "(explore.rooms); held-out rooms are never visited for training")
+        if name in unseen_rooms:
+            raise ConfigError(f"onpolicy.rooms: {name!r} is an unseen room of the evaluate "
+                              "stage (evaluate.unseen_rooms); it never enters training")
+        if name not in train_rooms:
+            raise ConfigError(f"onpolicy.rooms: {name!r} is not a training room "
+                              f"(dataset.train_rooms: {list(train_rooms)})")
+
+
+# --------------------------------------------------------------------------- #
+# Loading
+# --------------------------------------------------------------------------- #
+def load_params(path: str | Path = "params.yaml") -> Params:
+    """Load and validate the whole ``params.yaml``; raises ConfigError naming the file and key."""
+    raw = read_params_file(path)
+    try:
+        return from_dict(Params, raw)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None

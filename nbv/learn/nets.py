@@ -1,0 +1,250 @@
+"""Models of the paper's ablation (docs/method.md section 9).
+
+One ``ExHistCNN`` configured by its input channels serves every CNN; the MLP variants
+put a frozen ResNet-101 feature extractor in front of a 4-layer MLP. The input
+channels of each model are ``nbv.common.names.MODEL_INPUTS`` (built by
+``nbv.learn.inputs.build_inputs``).
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from nbv.common.names import CNN_MODELS, MLP_MODELS
+from nbv.history.utility import INPUT_SIZE
+from nbv.learn.inputs import n_channels, recipe
+
+# --------------------------------------------------------------------------- #
+# Networks
+# --------------------------------------------------------------------------- #
+N_CLASSES = 4  # up, down, left, right
+
+
+@dataclass(frozen=True)
+class NetConfig:
+    """Architecture of an ExHistCNN (the authors' ``cuboidCNN`` with batch norm on).
+
+    Written into every checkpoint; ``make_model(name)`` gives the paper's values.
+    """
+
+    model: str
+    in_channels: int
+    conv_channels: tuple[int, int, int] = (32, 64, 128)
+    fc_hidden: tuple[int, int] = (120, 84)
+    conv_dropout: float = 0.2
+    fc_dropout: float = 0.5
+    input_size: int = INPUT_SIZE
+    n_classes: int = N_CLASSES
+
+
+@dataclass(frozen=True)
+class MLPConfig:
+    """Architecture of an MLP model: frozen per-channel ResNet-101 features + 4-layer MLP.
+
+    ``weights_sha256`` identifies the ImageNet weights file the features came from; a
+    checkpoint only runs with that same file.
+    """
+
+    model: str
+    in_channels: int
+    weights_sha256: str
+    feature_input_size: int = INPUT_SIZE
+    feature_dim: int = 2048
+    hidden: tuple[int, int, int] = (1024, 512, 256)
+    dropout: float = 0.5
+    batch_norm: bool = True
+    n_classes: int = N_CLASSES
+
+
+class Dropout(nn.Dropout):
+    """Element-wise dropout (as ``nn.Dropout``) whose mask comes from numpy's PCG64.
+
+    On the CPU torch's own dropout spent about 40% of a training step drawing its
+    Bernoulli mask (21 ns an element here; ``bench/train.py``); PCG64 bytes cost about
+    1.5. Each training call draws one 63-bit seed from torch's default generator, so
+    ``torch.manual_seed`` still fixes every mask. An element is kept when a uniform
+    byte is at least ``round(p * 256)``: the drop probability is ``p`` rounded to a
+    multiple of 1/256 (the paper's 0.5 exactly, its 0.2 as 51/256 = 0.1992). Kept
+    elements are scaled by 256 / (256 - round(256 p)), which keeps the mean; in eval
+    mode the layer is the identity, and off the CPU it is torch's own dropout.
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        drop = round(self.p * 256)            # dropped byte values: 0 .. drop - 1
+        if not self.training or drop == 0:
+            return x
+        if x.device.type != "cpu" or drop >= 256:
+            return super().forward(x)         # torch's own: fast on a GPU
+        seed = int(torch.randint(0, 2 ** 63 - 1, (), dtype=torch.int64))
+        rng = np.random.Generator(np.random.PCG64(seed))
+        # Draw in the memory order of x, so that the product runs at memory speed.
+        channels_last = x.ndim == 4 and not x.is_contiguous() \
+            and x.is_contiguous(memory_format=torch.channels_last)
+        shape = (x.shape[0], *x.shape[2:], x.shape[1]) if channels_last else tuple(x.shape)
+        bits = np.frombuffer(rng.bytes(x.numel()), dtype=np.uint8).reshape(shape)
+        mask = (bits >= np.uint8(drop)).astype(np.float32)
+        mask *= np.float32(256.0 / (256 - drop))
+        m = torch.from_numpy(mask)
+        return x * (m.permute(0, 3, 1, 2) if channels_last else m)
+
+
+class ExHistCNN(nn.Module):
+    """Three conv blocks and three fully connected layers; input channels per model.
+
+    Block: 3x3 convolution (padding 1) -> batch norm -> ReLU -> dropout -> 2x2 max
+    pool, with 32, 64 and 128 channels (64 -> 32 -> 16 -> 8 pixels). Then flatten
+    (128 * 8 * 8 = 8192) -> fc 120 -> ReLU -> dropout -> fc 84 -> ReLU -> dropout ->
+    fc 4 logits (train with cross-entropy).
+    """
+
+    def __init__(self, cfg: NetConfig):
+        super().__init__()
+        self.cfg = cfg
+        blocks, c_in = [], cfg.in_channels
+        for c_out in cfg.conv_channels:
+            blocks.append(nn.Sequential(
+                nn.Conv2d(c_in, c_out, 3, padding=1),
+                nn.BatchNorm2d(c_out),
+                nn.ReLU(inplace=True),
+                Dropout(cfg.conv_dropout),
+                nn.MaxPool2d(2),
+            ))
+            c_in = c_out
+        self.features = nn.Sequential(*blocks)
+        side = cfg.input_size // 2 ** len(cfg.conv_channels)
+        h1, h2 = cfg.fc_hidden
+        self.classifier = nn.Sequential(
+            nn.Linear(c_in * side * side, h1), nn.ReLU(inplace=True), Dropout(cfg.fc_dropout),
+            nn.Linear(h1, h2), nn.ReLU(inplace=True), Dropout(cfg.fc_dropout),
+            nn.Linear(h2, cfg.n_classes),
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        assert x.ndim == 4 and x.shape[1] == self.cfg.in_channels, x.shape
+        x = self.features[0](x)          # (B, 32, 32, 32)
+        x = self.features[1](x)          # (B, 64, 16, 16)
+        x = self.features[2](x)          # (B, 128, 8, 8)
+        x = torch.flatten(x, 1)          # (B, 8192)
+        return self.classifier(x)        # (B, 4) logits
+
+
+class MLPHead(nn.Module):
+    """Four linear layers: C * 2048 -> 1024 -> 512 -> 256 -> 4 (batch norm, ReLU, dropout
+    after each hidden layer; the paper applies batch norm and dropout to all networks)."""
+
+    def __init__(self, cfg: MLPConfig):
+        super().__init__()
+        layers, n_in = [], cfg.in_channels * cfg.feature_dim
+        for n_out in cfg.hidden:
+            layers.append(nn.Linear(n_in, n_out))
+            if cfg.batch_norm:
+                layers.append(nn.BatchNorm1d(n_out))
+            layers += [nn.ReLU(inplace=True), Dropout(cfg.dropout)]
+            n_in = n_out
+        layers.append(nn.Linear(n_in, cfg.n_classes))
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, f: torch.Tensor) -> torch.Tensor:
+        return self.net(f)               # (B, C*2048) -> (B, 4) logits
+
+
+class ExHistMLP(nn.Module):
+    """Frozen ResNet-101 features of every channel, concatenated, through an MLPHead."""
+
+    def __init__(self, cfg: MLPConfig, features: nn.Module):
+        super().__init__()
+        self.cfg = cfg
+        self.features = features         # nbv.learn.resnet.ResNetFeatures (frozen)
+        self.head = MLPHead(cfg)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        assert x.ndim == 4 and x.shape[1] == self.cfg.in_channels, x.shape
+        f = self.features(x)             # (B, C*2048)
+        return self.head(f)              # (B, 4) logits
+
+
+def net_config(model: str, input_size: int = INPUT_SIZE) -> NetConfig:
+    """The paper's architecture for CNN ``model`` on input_size x input_size inputs
+    (``samples.input_size``)."""
+    if model not in CNN_MODELS:
+        recipe(model)  # unknown name: ValueError listing the known ones
+        raise ValueError(f"{model!r} is an MLP model; use mlp_config / make_model with weights")
+    return NetConfig(model=model, in_channels=n_channels(model), input_size=int(input_size))
+
+
+def mlp_config(model: str, weights_sha256: str, feature_input_size: int = INPUT_SIZE) -> MLPConfig:
+    """The MLP architecture for MLP ``model``."""
+    if model not in MLP_MODELS:
+        recipe(model)
+        raise ValueError(f"{model!r} is not an MLP model")
+    return MLPConfig(model=model, in_channels=n_channels(model), weights_sha256=weights_sha256,
+                     feature_input_size=feature_input_size)
+
+
+def make_model(model: str, weights_path=None, feature_input_size: int = INPUT_SIZE,
+               input_size: int = INPUT_SIZE) -> nn.Module:
+    """A freshly initialised network for ``model`` (any name in MODEL_INPUTS).
+
+    CNN models need nothing else (``input_size``: the side of their inputs; the MLP
+    models resize any input to ``feature_input_size``). MLP models need the ImageNet
+    ResNet-101 weights file ``weights_path``: None raises ``nbv.learn.resnet.MissingWeights``
+    (the model is skipped), a missing or bad file ``nbv.learn.resnet.WeightsError``.
+    Initialisation draws from torch's default generator: seed it (scoped,
+    ``torch.random.fork_rng``) for reproducibility.
+    """
+    if model in CNN_MODELS:
+        return ExHistCNN(net_config(model, input_size))
+    recipe(model)
+    from nbv.common.io import sha256_file
+    from nbv.learn.resnet import ResNetFeatures, load_resnet101, require_weights
+
+    path = require_weights(weights_path, who=model)
+    cfg = mlp_config(model, sha256_file(path), feature_input_size)
+    return ExHistMLP(cfg, ResNetFeatures(load_resnet101(path), feature_input_size))
+
+
+def model_from_config(cfg: NetConfig | MLPConfig, weights_path=None) -> nn.Module:
+    """The (untrained) network a checkpoint's config describes."""
+    if isinstance(cfg, NetConfig):
+        return ExHistCNN(cfg)
+    from nbv.common.io import sha256_file
+    from nbv.learn.resnet import ResNetFeatures, WeightsError, load_resnet101, require_weights
+
+    path = require_weights(weights_path, who=cfg.model)
+    digest = sha256_file(path)
+    if digest != cfg.weights_sha256:
+        raise WeightsError(f"{path}: sha256 {digest[:12]}... differs from the weights file "
+                           f"{cfg.model} was trained with ({cfg.weights_sha256[:12]}...)")
+    return ExHistMLP(cfg, ResNetFeatures(load_resnet101(path), cfg.feature_input_size))
+
+
+def config_to_dict(cfg: NetConfig | MLPConfig) -> dict:
+    """Plain (JSON-compatible) form of a network config, for checkpoints."""
+    return {"kind": "cnn" if isinstance(cfg, NetConfig) else "mlp", **dataclasses.asdict(cfg)}
+
+
+def for_inference(model: ExHistCNN) -> nn.Module:
+    """A copy of a trained ExHistCNN for fast single-sample CPU inference.
+
+    Eval mode, each batch norm folded into its convolution, dropout removed, and
+    channels-last memory layout; outputs equal ``model.eval()``'s to float rounding.
+    Feed it ``x.contiguous(memory_format=torch.channels_last)`` (plain tensors work too).
+    """
+    from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+    m = copy.deepcopy(model).eval()
+    for block in m.features:
+        conv, bn = block[0], block[1]
+        block[0] = fuse_conv_bn_eval(conv, bn)
+        block[1] = nn.Identity()
+        block[3] = nn.Identity()
+    for i, layer in enumerate(m.classifier):
+        if isinstance(layer, nn.Dropout):
+            m.classifier[i] = nn.Identity()
+    return m.to(memory_format=torch.channels_last)

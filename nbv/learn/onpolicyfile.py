@@ -1,0 +1,187 @@
+"""The on-policy samples file (``onpolicy.h5``) of one room and round (docs/dataset-schema.md).
+
+The states a policy visited in a training room (``nbv.explore.onpolicy``), in the samples
+schema's arrays (``nbv.history.samplefile``: the OracleDepth2 gains and label, the utility map
+and input, each view's depth inputs), with the provenance of the run instead of a
+neighbourhood history. N states, V views. Schema ``ONPOLICY_SCHEMA``:
+
+================  ===============  =======  ===================================================
+key               shape            dtype    meaning
+================  ===============  =======  ===================================================
+``view``          (N,)             int16    current view id (0..V-1)
+``visited``       (N, ceil(V/8))   uint8    the views integrated so far, current view
+                                            included, as a packed bit mask: view v is bit
+                                            v % 8 (least significant first) of byte v // 8
+``n_visited``     (N,)             int16    how many views the mask holds
+``policy``        (N,)             int8     the run's policy: index into attribute
+                                            ``policies``
+``start``         (N,)             int16    the run's start view
+``step``          (N,)             int16    moves made before this state (0 = the start)
+``action``        (N,)             int8     the direction the policy took from this state
+``gains``         (N, 4)           int32    OracleDepth2 gains up/down/left/right, -1 = no move
+``label``         (N,)             int8     OracleDepth2 label 0..3 (up, down, left, right)
+``n_tied``        (N,)             int8     number of directions sharing the best gain
+``all_zero``      (N,)             bool     every existing direction has gain 0
+``utility_map``   (N, 110, 120)    uint8    binary utility map of the state at the view
+``utility``       (N, 64, 64)      float32  utility map resized with INTER_AREA, in [0, 1]
+``depth``         (V, 64, 64)      float32  each view's depth resized with INTER_AREA, metres
+``scaled_depth``  (V, 64, 64)      float32  each view's depth in its frustum box, metres
+================  ===============  =======  ===================================================
+
+Attributes: ``schema``, ``room``, ``round``, ``policies`` (JSON list), ``seed``,
+``steps``, ``revisits``, ``n_views``, ``depth_max_m``, ``tie_break``, ``params_hash``,
+``code_version``.
+
+The state of a row is the union of the views its mask holds (``nbv.history.volume``: the
+order does not matter), so ``nbv.history.samples.reference_sample(..., view, history=the other
+masked views, ...)`` recomputes its utility map and gains from the depth frames alone;
+(``policies[policy]``, ``start``, ``seed``, ``step``) reruns the run that reached it.
+Every dataset is Fletcher-32 checksummed, as in the samples file.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from nbv import __version__
+from nbv.common import design
+from nbv.common.io import H5_LIBVER, atomic_path, write_json
+from nbv.common.names import MODELS
+from nbv.history.samplefile import SAMPLE_KEYS, VIEW_KEYS, SamplesError, schema
+
+ONPOLICY_SCHEMA = "nbv-onpolicy/1"
+ONPOLICY_FILE = "onpolicy.h5"
+ROUNDS_FILE = "rounds.json"
+
+_SHARED = ("gains", "label", "n_tied", "all_zero", "utility_map", "utility")
+ONPOLICY_KEYS = {  # key: (dtype, per-sample shape; None = ceil(n_views / 8) bytes)
+    "view": (np.int16, ()),
+    "visited": (np.uint8, None),
+    "n_visited": (np.int16, ()),
+    "policy": (np.int8, ()),
+    "start": (np.int16, ()),
+    "step": (np.int16, ()),
+    "action": (np.int8, ()),
+    **{k: SAMPLE_KEYS[k] for k in _SHARED},
+}
+JSON_ATTRS = ("policies",)
+
+
+class OnpolicyError(SamplesError):
+    """An on-policy samples file is missing, truncated or of another schema (names it)."""
+
+
+def mask_bytes(n_views: int) -> int:
+    """Bytes of a packed visited mask of ``n_views`` views: ceil(n_views / 8)."""
+    return (int(n_views) + 7) // 8
+
+
+def pack_views(views, n_views: int) -> np.ndarray:
+    """(ceil(n_views / 8),) uint8 mask of the view ids ``views`` (module docstring)."""
+    bits = np.zeros(n_views, dtype=bool)
+    bits[np.asarray(list(views), dtype=np.int64)] = True
+    return np.packbits(bits, bitorder="little")
+
+
+def unpack_views(mask: np.ndarray, n_views: int) -> np.ndarray:
+    """Sorted int64 view ids of a packed mask (``pack_views``'s inverse)."""
+    bits = np.unpackbits(np.asarray(mask, dtype=np.uint8), count=n_views, bitorder="little")
+    return np.flatnonzero(bits).astype(np.int64)
+
+
+def onpolicy_schema(settings, n_views: int) -> dict[str, tuple[type, tuple[int, ...]]]:
+    """(dtype, per-row shape) of every array of an on-policy file (``ONPOLICY_KEYS``,
+    then ``VIEW_KEYS``) of ``n_views`` views and the design settings ``settings``
+    (``nbv.common.design``: the utility map's and inputs' shapes follow them, as in a samples
+    file)."""
+    sample = schema(settings)
+    out = {k: (dtype, (mask_bytes(n_views),) if shape is None else sample.get(k, (dtype, shape))[1])
+           for k, (dtype, shape) in ONPOLICY_KEYS.items()}
+    out.update({k: sample[k] for k in VIEW_KEYS})
+    return out
+
+
+def write_onpolicy(path: str | Path, arrays: dict[str, np.ndarray], attrs: dict) -> None:
+    """Write an on-policy samples file atomically; ``arrays`` holds every key of the
+    schema, ``attrs`` every attribute but ``schema`` and ``code_version``."""
+    n, n_views = len(arrays["view"]), int(attrs["n_views"])
+    want = onpolicy_schema(design.of(attrs), n_views)
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w", libver=H5_LIBVER) as f:
+            for key in [*ONPOLICY_KEYS, *VIEW_KEYS]:
+                a = np.asarray(arrays[key])
+                dtype, shape = want[key]
+                assert a.dtype == dtype and a.shape[1:] == shape, (key, a.dtype, a.shape)
+                assert len(a) == (n if key in ONPOLICY_KEYS else n_views), (key, a.shape)
+                big = a.ndim >= 3
+                chunks = ((min(len(a), 256),) + a.shape[1:] if big else a.shape) if len(a) else None
+                f.create_dataset(key, data=a, compression="gzip" if big else None,
+                                 compression_opts=1 if big else None, shuffle=big,
+                                 chunks=chunks, fletcher32=bool(len(a)))
+            f.attrs.update({"schema": ONPOLICY_SCHEMA, "code_version": __version__,
+                            **{k: json.dumps(list(v)) if k in JSON_ATTRS else v
+                               for k, v in attrs.items()}})
+
+
+def read_onpolicy(path: str | Path, keys=None) -> tuple[dict[str, np.ndarray], dict]:
+    """Read (some keys of) an on-policy samples file: (arrays, attrs); OnpolicyError
+    naming the file when it is missing, unreadable or of another schema."""
+    path = Path(path)
+    if not path.is_file():
+        raise OnpolicyError(f"{path}: on-policy samples file not found (run the onpolicy stage)")
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("schema") != ONPOLICY_SCHEMA:
+                raise OnpolicyError(f"{path}: schema {f.attrs.get('schema')!r}, "
+                                    f"expected {ONPOLICY_SCHEMA!r}")
+            keys = list(keys or [*ONPOLICY_KEYS, *VIEW_KEYS])
+            arrays = {k: f[k][()] for k in keys}
+            attrs = {k: (json.loads(v) if k in JSON_ATTRS else
+                         v.item() if isinstance(v, np.generic) else v)
+                     for k, v in f.attrs.items()}
+    except OnpolicyError:
+        raise
+    except (OSError, KeyError, ValueError, RuntimeError, TypeError) as exc:
+        raise OnpolicyError(f"{path}: unreadable or truncated on-policy samples file, or a "
+                            f"checksum failed ({type(exc).__name__}: {exc})") from None
+    return arrays, attrs
+
+
+def read_rounds(folder: str | Path) -> dict:
+    """``<folder>/rounds.json`` of an on-policy aggregate (``nbv.explore.onpolicy``): the rounds
+    it holds, in order, and each one's files per room."""
+    path = Path(folder) / ROUNDS_FILE
+    if not path.is_file():
+        raise OnpolicyError(f"{path}: not found (run the onpolicy stages)")
+    try:
+        rounds = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise OnpolicyError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(rounds, dict) or not isinstance(rounds.get("rounds"), list):
+        raise OnpolicyError(f"{path}: expected {{\"rounds\": [...]}}")
+    return rounds
+
+
+def start_rounds(models_dir: str | Path, first_policies, out_models: str | Path,
+                 out_data: str | Path) -> list[str]:
+    """Round ``r0``: copy the first round's models (``models_dir/<name>``) into
+    ``out_models`` and write an aggregate without rounds into ``out_data``. Returns the
+    models copied."""
+    copied = []
+    Path(out_models).mkdir(parents=True, exist_ok=True)
+    for name in first_policies:
+        if name not in MODELS:
+            continue
+        src = Path(models_dir) / name
+        if not src.is_dir():
+            raise OnpolicyError(f"{src}: model folder not found (onpolicy.first_policies "
+                                f"lists {name!r}; train it first)")
+        shutil.copytree(src, Path(out_models) / name)
+        copied.append(name)
+    write_json(Path(out_data) / ROUNDS_FILE, {"rounds": []})
+    return copied
