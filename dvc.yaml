@@ -116,6 +116,7 @@ stages:
         - stages/render.py
         - nbv/common/camera.py
         - nbv/common/config_data.py
+        - nbv/common/h5.py
         - nbv/common/io.py
         - nbv/common/runner.py
         - nbv/scenes/frames.py
@@ -145,6 +146,7 @@ stages:
         - nbv/common/camera.py
         - nbv/common/config_data.py
         - nbv/common/design.py
+        - nbv/common/h5.py
         - nbv/common/io.py
         - nbv/common/names.py
         - nbv/common/runner.py
@@ -176,6 +178,7 @@ stages:
       - nbv/common/config.py
       - nbv/common/config_data.py
       - nbv/common/design.py
+      - nbv/common/h5.py
       - nbv/common/io.py
       - nbv/common/names.py
       - nbv/history/samplefile.py
@@ -213,6 +216,7 @@ stages:
         - nbv/common/config.py
         - nbv/common/config_data.py
         - nbv/common/design.py
+        - nbv/common/h5.py
         - nbv/common/io.py
         - nbv/common/names.py
         - nbv/history/samplefile.py
@@ -273,6 +277,7 @@ stages:
       - nbv/common/config.py
       - nbv/common/config_data.py
       - nbv/common/design.py
+      - nbv/common/h5.py
       - nbv/common/io.py
       - nbv/common/names.py
       - nbv/history/samplefile.py
@@ -304,6 +309,7 @@ stages:
         - nbv/common/config.py
         - nbv/common/config_data.py
         - nbv/common/design.py
+        - nbv/common/h5.py
         - nbv/common/io.py
         - nbv/common/names.py
         - nbv/common/runner.py
@@ -370,6 +376,7 @@ stages:
         - nbv/common/config.py
         - nbv/common/config_data.py
         - nbv/common/design.py
+        - nbv/common/h5.py
         - nbv/common/io.py
         - nbv/common/names.py
         - nbv/history/samplefile.py
@@ -411,6 +418,7 @@ stages:
         - nbv/common/config.py
         - nbv/common/config_data.py
         - nbv/common/design.py
+        - nbv/common/h5.py
         - nbv/common/io.py
         - nbv/common/names.py
         - nbv/history/samplefile.py
@@ -472,6 +480,7 @@ stages:
       - nbv/common/config.py
       - nbv/common/config_data.py
       - nbv/common/design.py
+      - nbv/common/h5.py
       - nbv/common/io.py
       - nbv/common/names.py
       - nbv/history/samplefile.py
@@ -523,6 +532,7 @@ stages:
       - nbv/common/config.py
       - nbv/common/config_data.py
       - nbv/common/design.py
+      - nbv/common/h5.py
       - nbv/common/io.py
       - nbv/common/names.py
       - nbv/common/runner.py

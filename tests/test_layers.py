@@ -21,7 +21,7 @@ PHASES = {2: "nbv.scenes", 3: "nbv.history", 4: "nbv.learn", 5: "nbv.explore", 6
 
 def _layer_of(modules) -> dict[str, int]:
     """{module: layer} for every module that has one (a module of no phase has none)."""
-    out = {m: 0 for m in ["nbv", "nbv.common", *LEAVES]} | {m: 1 for m in CONFIG}
+    out = {m: 0 for m in ["nbv", "nbv.common", "nbv.common.h5", *LEAVES]} | {m: 1 for m in CONFIG}
     for m in modules:
         for layer, pkg in PHASES.items():
             if m == pkg or m.startswith(pkg + "."):

@@ -185,7 +185,7 @@ def _not_hdf5(path):
     path.write_text("this is not a shard\n")
 
 
-@pytest.mark.parametrize("damage, what", [(_truncate, "truncated"), (_corrupt, "corrupt"),
+@pytest.mark.parametrize("damage, what", [(_truncate, "truncated"), (_corrupt, "a checksum failed"),
                                           (_other_schema, "schema 'nbv-shard/0'"),
                                           (_not_hdf5, "not a readable HDF5 file")])
 def test_damaged_shard_errors_name_the_file(shard, damage, what, capsys):

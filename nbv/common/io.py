@@ -11,11 +11,6 @@ import tempfile
 from pathlib import Path
 from typing import Iterator
 
-# The HDF5 file format of the project's files (``h5py.File(..., libver=H5_LIBVER)``):
-# 1.10's object headers, attributes and chunk indices carry checksums, so damage to
-# metadata is an error as damage to checksummed (Fletcher-32) data is.
-H5_LIBVER = ("v110", "v110")
-
 
 def _umask() -> int:
     mask = os.umask(0)

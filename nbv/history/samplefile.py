@@ -58,7 +58,7 @@ import numpy as np
 
 from nbv import __version__
 from nbv.common import design
-from nbv.common.io import H5_LIBVER, atomic_path
+from nbv.common.h5 import atomic_h5, read_guard, row_filters
 from nbv.history.utility import INPUT_SIZE, MAP_H, MAP_W, MapGeometry, utility_inputs
 
 SAMPLES_SCHEMA = "nbv-samples/2"
@@ -66,7 +66,7 @@ SAMPLES_SCHEMAS_READ = ("nbv-samples/1", SAMPLES_SCHEMA)  # /1: every key stored
 SAMPLES_FILE = "samples.h5"
 PACKED_KEY = "utility_bits"  # utility_map on disk (module docstring)
 DERIVED_KEYS = ("utility",)  # computed from utility_map on reading, never stored
-_GZIP_LEVEL = 4
+GZIP_LEVEL = 4
 MAX_HISTORY = 10
 
 SAMPLE_KEYS = {  # key: (dtype, per-sample shape or None for per-view arrays)
@@ -107,24 +107,18 @@ def write_samples(path: str | Path, arrays: dict[str, np.ndarray], attrs: dict) 
     """Write a samples file atomically; ``arrays`` holds every key of the schema, of
     the shapes of the design settings ``attrs`` records (``nbv.common.design.recorded``)."""
     n = len(arrays["view"])
-    with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w", libver=H5_LIBVER) as f:
-            for key, (dtype, shape) in schema(design.of(attrs)).items():
-                if key in DERIVED_KEYS:
-                    continue
-                a = np.asarray(arrays[key])
-                assert a.dtype == dtype and a.shape[1:] == shape, (key, a.dtype, a.shape)
-                if key in SAMPLE_KEYS:
-                    assert len(a) == n, (key, a.shape, n)
-                if key == "utility_map":
-                    key, a = PACKED_KEY, np.packbits(a, axis=-1)
-                big = a.ndim >= 3
-                chunks = ((min(len(a), 256),) + a.shape[1:] if big else a.shape) if len(a) else None
-                f.create_dataset(key, data=a, compression="gzip" if big else None,
-                                 compression_opts=_GZIP_LEVEL if big else None,
-                                 shuffle=big and a.dtype.itemsize > 1, chunks=chunks,
-                                 fletcher32=bool(len(a)))
-            f.attrs.update({"schema": SAMPLES_SCHEMA, "code_version": __version__, **attrs})
+    with atomic_h5(path) as f:
+        for key, (dtype, shape) in schema(design.of(attrs)).items():
+            if key in DERIVED_KEYS:
+                continue
+            a = np.asarray(arrays[key])
+            assert a.dtype == dtype and a.shape[1:] == shape, (key, a.dtype, a.shape)
+            if key in SAMPLE_KEYS:
+                assert len(a) == n, (key, a.shape, n)
+            if key == "utility_map":
+                key, a = PACKED_KEY, np.packbits(a, axis=-1)
+            f.create_dataset(key, data=a, **row_filters(a, GZIP_LEVEL))
+        f.attrs.update({"schema": SAMPLES_SCHEMA, "code_version": __version__, **attrs})
 
 
 def read_samples(path: str | Path, keys=None, expect=None) -> tuple[dict[str, np.ndarray], dict]:
@@ -134,25 +128,25 @@ def read_samples(path: str | Path, keys=None, expect=None) -> tuple[dict[str, np
     path = Path(path)
     if not path.is_file():
         raise SamplesError(f"{path}: samples file not found (run the samples stage)")
-    try:
-        with h5py.File(path, "r") as f:
-            if f.attrs.get("schema") not in SAMPLES_SCHEMAS_READ:
-                raise SamplesError(f"{path}: schema {f.attrs.get('schema')!r}, "
-                                   f"expected {SAMPLES_SCHEMA!r}")
-            attrs = dict(f.attrs)
-            if expect is not None:
-                diff = design.differences(design.of(attrs, expect), expect)
-                if diff:
-                    raise SamplesError(f"{path}: made with other settings: {diff[0]} (rerun the "
-                                       "samples stage)")
-            keys = [*SAMPLE_KEYS, *VIEW_KEYS] if keys is None else list(keys)
-            arrays = _rows(f, keys, slice(None))
-    except SamplesError:
-        raise
-    except (OSError, KeyError, ValueError, RuntimeError, TypeError) as exc:
-        raise SamplesError(f"{path}: unreadable or truncated samples file, or a checksum failed "
-                           f"({type(exc).__name__}: {exc})") from None
+    with _guard(path, (SamplesError,)), h5py.File(path, "r") as f:
+        if f.attrs.get("schema") not in SAMPLES_SCHEMAS_READ:
+            raise SamplesError(f"{path}: schema {f.attrs.get('schema')!r}, "
+                               f"expected {SAMPLES_SCHEMA!r}")
+        attrs = dict(f.attrs)
+        if expect is not None:
+            diff = design.differences(design.of(attrs, expect), expect)
+            if diff:
+                raise SamplesError(f"{path}: made with other settings: {diff[0]} (rerun the "
+                                   "samples stage)")
+        keys = [*SAMPLE_KEYS, *VIEW_KEYS] if keys is None else list(keys)
+        arrays = _rows(f, keys, slice(None))
     return arrays, attrs
+
+
+def _guard(path, passthrough=()):
+    """The samples file's ``read_guard``: SamplesError naming ``path``."""
+    return read_guard(lambda reason: SamplesError(f"{path}: {reason}"), "samples file",
+                      passthrough)
 
 
 def _rows(f: h5py.File, keys, rows: slice) -> dict[str, np.ndarray]:
@@ -182,9 +176,5 @@ def read_rows(path: str | Path, keys, lo: int, hi: int) -> dict[str, np.ndarray]
     """Rows lo..hi-1 of the per-sample ``keys`` of a samples or on-policy file (the
     stored form of either schema read as ``read_samples`` returns it); SamplesError
     naming the file when it is unreadable."""
-    try:
-        with h5py.File(path, "r") as f:
-            return _rows(f, keys, slice(lo, hi))
-    except (OSError, KeyError, ValueError, RuntimeError, TypeError) as exc:
-        raise SamplesError(f"{path}: unreadable or truncated samples file, or a checksum failed "
-                           f"({type(exc).__name__}: {exc})") from None
+    with _guard(path), h5py.File(path, "r") as f:
+        return _rows(f, keys, slice(lo, hi))

@@ -50,13 +50,15 @@ import numpy as np
 
 from nbv import __version__
 from nbv.common import design
-from nbv.common.io import H5_LIBVER, atomic_path, write_json
+from nbv.common.h5 import atomic_h5, read_guard, row_filters
+from nbv.common.io import write_json
 from nbv.common.names import MODELS
 from nbv.history.samplefile import SAMPLE_KEYS, VIEW_KEYS, SamplesError, schema
 
 ONPOLICY_SCHEMA = "nbv-onpolicy/1"
 ONPOLICY_FILE = "onpolicy.h5"
 ROUNDS_FILE = "rounds.json"
+GZIP_LEVEL = 1  # the images and maps: the states of a run repeat, level 1 suffices
 
 _SHARED = ("gains", "label", "n_tied", "all_zero", "utility_map", "utility")
 ONPOLICY_KEYS = {  # key: (dtype, per-sample shape; None = ceil(n_views / 8) bytes)
@@ -111,21 +113,16 @@ def write_onpolicy(path: str | Path, arrays: dict[str, np.ndarray], attrs: dict)
     schema, ``attrs`` every attribute but ``schema`` and ``code_version``."""
     n, n_views = len(arrays["view"]), int(attrs["n_views"])
     want = onpolicy_schema(design.of(attrs), n_views)
-    with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w", libver=H5_LIBVER) as f:
-            for key in [*ONPOLICY_KEYS, *VIEW_KEYS]:
-                a = np.asarray(arrays[key])
-                dtype, shape = want[key]
-                assert a.dtype == dtype and a.shape[1:] == shape, (key, a.dtype, a.shape)
-                assert len(a) == (n if key in ONPOLICY_KEYS else n_views), (key, a.shape)
-                big = a.ndim >= 3
-                chunks = ((min(len(a), 256),) + a.shape[1:] if big else a.shape) if len(a) else None
-                f.create_dataset(key, data=a, compression="gzip" if big else None,
-                                 compression_opts=1 if big else None, shuffle=big,
-                                 chunks=chunks, fletcher32=bool(len(a)))
-            f.attrs.update({"schema": ONPOLICY_SCHEMA, "code_version": __version__,
-                            **{k: json.dumps(list(v)) if k in JSON_ATTRS else v
-                               for k, v in attrs.items()}})
+    with atomic_h5(path) as f:
+        for key in [*ONPOLICY_KEYS, *VIEW_KEYS]:
+            a = np.asarray(arrays[key])
+            dtype, shape = want[key]
+            assert a.dtype == dtype and a.shape[1:] == shape, (key, a.dtype, a.shape)
+            assert len(a) == (n if key in ONPOLICY_KEYS else n_views), (key, a.shape)
+            f.create_dataset(key, data=a, **row_filters(a, GZIP_LEVEL, shuffle_bytes=True))
+        f.attrs.update({"schema": ONPOLICY_SCHEMA, "code_version": __version__,
+                        **{k: json.dumps(list(v)) if k in JSON_ATTRS else v
+                           for k, v in attrs.items()}})
 
 
 def read_onpolicy(path: str | Path, keys=None) -> tuple[dict[str, np.ndarray], dict]:
@@ -134,21 +131,16 @@ def read_onpolicy(path: str | Path, keys=None) -> tuple[dict[str, np.ndarray], d
     path = Path(path)
     if not path.is_file():
         raise OnpolicyError(f"{path}: on-policy samples file not found (run the onpolicy stage)")
-    try:
-        with h5py.File(path, "r") as f:
-            if f.attrs.get("schema") != ONPOLICY_SCHEMA:
-                raise OnpolicyError(f"{path}: schema {f.attrs.get('schema')!r}, "
-                                    f"expected {ONPOLICY_SCHEMA!r}")
-            keys = list(keys or [*ONPOLICY_KEYS, *VIEW_KEYS])
-            arrays = {k: f[k][()] for k in keys}
-            attrs = {k: (json.loads(v) if k in JSON_ATTRS else
-                         v.item() if isinstance(v, np.generic) else v)
-                     for k, v in f.attrs.items()}
-    except OnpolicyError:
-        raise
-    except (OSError, KeyError, ValueError, RuntimeError, TypeError) as exc:
-        raise OnpolicyError(f"{path}: unreadable or truncated on-policy samples file, or a "
-                            f"checksum failed ({type(exc).__name__}: {exc})") from None
+    with read_guard(lambda reason: OnpolicyError(f"{path}: {reason}"),
+                    "on-policy samples file", (OnpolicyError,)), h5py.File(path, "r") as f:
+        if f.attrs.get("schema") != ONPOLICY_SCHEMA:
+            raise OnpolicyError(f"{path}: schema {f.attrs.get('schema')!r}, "
+                                f"expected {ONPOLICY_SCHEMA!r}")
+        keys = list(keys or [*ONPOLICY_KEYS, *VIEW_KEYS])
+        arrays = {k: f[k][()] for k in keys}
+        attrs = {k: (json.loads(v) if k in JSON_ATTRS else
+                     v.item() if isinstance(v, np.generic) else v)
+                 for k, v in f.attrs.items()}
     return arrays, attrs
 
 

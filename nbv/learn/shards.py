@@ -21,18 +21,16 @@ Importing this module needs h5py and numpy only.
 
 from __future__ import annotations
 
-import contextlib
 import json
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Iterator, Sequence
+from typing import Iterable, Sequence
 
 import h5py
 import numpy as np
 
 from nbv import __version__
 from nbv.common import design
-from nbv.common.io import H5_LIBVER, atomic_path
+from nbv.common.h5 import Field, atomic_h5, filters, read_guard
 from nbv.history.samplefile import INPUT_KEYS, MAX_HISTORY
 from nbv.history.utility import INPUT_SIZE, MAP_H, MAP_W, MapGeometry
 
@@ -40,17 +38,6 @@ SHARD_SCHEMA = "nbv-shard/1"
 SPLITS = ("train", "val", "test")
 CHUNK_ROWS = 256
 GZIP_LEVEL = 6
-COMPRESSIONS = ("none", "lzf", "gzip")
-
-
-@dataclass(frozen=True)
-class Field:
-    """One array of the schema: per-sample ``shape`` (the full shape is (N, *shape))."""
-
-    shape: tuple[int, ...]
-    dtype: type
-    unit: str
-    meaning: str
 
 
 S = (INPUT_SIZE, INPUT_SIZE)
@@ -168,14 +155,6 @@ class ShardError(ValueError):
 # --------------------------------------------------------------------------- #
 # Writer
 # --------------------------------------------------------------------------- #
-def _filters(compression: str, level: int) -> dict:
-    if compression not in COMPRESSIONS:
-        raise ValueError(f"compression: expected one of {list(COMPRESSIONS)}, got {compression!r}")
-    comp = {"none": {}, "lzf": {"compression": "lzf"},
-            "gzip": {"compression": "gzip", "compression_opts": level}}[compression]
-    return {**comp, "shuffle": compression != "none", "fletcher32": True}
-
-
 def write_shard(path: str | Path, arrays: dict[str, np.ndarray], attrs: dict,
                 compression: str = "gzip", level: int = GZIP_LEVEL,
                 chunk_rows: int = CHUNK_ROWS) -> Path:
@@ -192,7 +171,7 @@ def write_shard(path: str | Path, arrays: dict[str, np.ndarray], attrs: dict,
         compression: ``none``, ``lzf`` or ``gzip`` (at ``level``).
     """
     path = Path(path)
-    filt = _filters(compression, level)
+    filt = filters(compression, level)
     onpolicy = bool(set(arrays) & set(ONPOLICY_FIELDS))
     fields = ALL_FIELDS if onpolicy else SCHEMA
     missing = set(fields) - set(arrays)
@@ -208,14 +187,13 @@ def write_shard(path: str | Path, arrays: dict[str, np.ndarray], attrs: dict,
     extra = set(full) - set(names)
     assert set(full) >= set(names) and extra <= set(DESIGN_ATTRS), sorted(set(full) ^ set(names))
     assert design.recorded({k: full[k] for k in extra}).keys() == extra, "implied value recorded"
-    with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w", libver=H5_LIBVER) as f:
-            for key in fields:
-                f.create_dataset(key, data=np.ascontiguousarray(arrays[key]),
-                                 chunks=(max(1, min(n, chunk_rows)), *want[key]), **filt)
-            for name in [*names, *(a for a in DESIGN_ATTRS if a in extra)]:
-                value = full[name]
-                f.attrs[name] = json.dumps(list(value)) if name in JSON_ATTRS else value
+    with atomic_h5(path) as f:
+        for key in fields:
+            f.create_dataset(key, data=np.ascontiguousarray(arrays[key]),
+                             chunks=(max(1, min(n, chunk_rows)), *want[key]), **filt)
+        for name in [*names, *(a for a in DESIGN_ATTRS if a in extra)]:
+            value = full[name]
+            f.attrs[name] = json.dumps(list(value)) if name in JSON_ATTRS else value
     return path
 
 
@@ -275,19 +253,9 @@ def _structure_problems(f: h5py.File) -> tuple[list[str], dict]:
     return problems, attrs
 
 
-_H5_ERRORS = (OSError, KeyError, ValueError, RuntimeError, TypeError)
-
-
-@contextlib.contextmanager
-def _guard(path: Path) -> Iterator[None]:
-    """Turn h5py's errors on a damaged file into a ShardError naming the file."""
-    try:
-        yield
-    except ShardError:
-        raise
-    except _H5_ERRORS as exc:
-        raise ShardError(path, f"unreadable, truncated or corrupt shard "
-                               f"({type(exc).__name__}: {exc})") from None
+def _guard(path: Path):
+    """The shard's ``read_guard``: ShardError naming ``path``."""
+    return read_guard(lambda reason: ShardError(path, reason), "shard", (ShardError,))
 
 
 def _open(path: Path) -> h5py.File:

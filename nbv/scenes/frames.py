@@ -55,7 +55,7 @@ import numpy as np
 
 from nbv import __version__
 from nbv.common.camera import Camera
-from nbv.common.io import H5_LIBVER, atomic_path
+from nbv.common.h5 import atomic_h5, filters, read_guard
 from nbv.scenes.views import ViewGraph
 
 FRAMES_SCHEMA = "nbv-frames/3"
@@ -136,24 +136,20 @@ def write_frames(path: str | Path, depth_m: np.ndarray, graph: ViewGraph, camera
     """Write a render file atomically (see module docstring for the layout)."""
     assert depth_m.dtype == np.float32 and depth_m.ndim == 3, (depth_m.dtype, depth_m.shape)
     assert depth_m.shape == (graph.n_views, camera.height, camera.width), depth_m.shape
-    filt = {"none": {}, "lzf": {"compression": "lzf"},
-            "gzip": {"compression": "gzip", "compression_opts": GZIP_LEVEL}}[compression]
-    with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w", libver=H5_LIBVER) as f:
-            dtype = steps_dtype(depth_m)
-            ds = f.create_dataset("depth_steps", shape=depth_m.shape, dtype=dtype,
-                                  chunks=(1,) + depth_m.shape[1:],
-                                  shuffle=compression != "none", fletcher32=True, **filt)
-            for lo in range(0, len(depth_m), _DECODE_FRAMES):  # bounds the float64 temporary
-                ds[lo:lo + _DECODE_FRAMES] = encode_depth(depth_m[lo:lo + _DECODE_FRAMES],
-                                                          dtype=dtype)
-            for key, a in [("T_world_cam", graph.T_world_cam), ("K", camera.K),
-                           ("neighbours", graph.neighbours), ("move", graph.move),
-                           ("move2", graph.move2)]:
-                f.create_dataset(key, data=a, chunks=a.shape, fletcher32=True)
-            f.attrs.update({"schema": FRAMES_SCHEMA, "width": camera.width,
-                            "height": camera.height, "code_version": __version__,
-                            "depth_step_m": DEPTH_STEP_M, **attrs})
+    with atomic_h5(path) as f:
+        dtype = steps_dtype(depth_m)
+        ds = f.create_dataset("depth_steps", shape=depth_m.shape, dtype=dtype,
+                              chunks=(1,) + depth_m.shape[1:], **filters(compression, GZIP_LEVEL))
+        for lo in range(0, len(depth_m), _DECODE_FRAMES):  # bounds the float64 temporary
+            ds[lo:lo + _DECODE_FRAMES] = encode_depth(depth_m[lo:lo + _DECODE_FRAMES],
+                                                      dtype=dtype)
+        for key, a in [("T_world_cam", graph.T_world_cam), ("K", camera.K),
+                       ("neighbours", graph.neighbours), ("move", graph.move),
+                       ("move2", graph.move2)]:
+            f.create_dataset(key, data=a, chunks=a.shape, fletcher32=True)
+        f.attrs.update({"schema": FRAMES_SCHEMA, "width": camera.width,
+                        "height": camera.height, "code_version": __version__,
+                        "depth_step_m": DEPTH_STEP_M, **attrs})
 
 
 def read_frames(path: str | Path, load_depth: bool = True) -> Frames:
@@ -161,33 +157,28 @@ def read_frames(path: str | Path, load_depth: bool = True) -> Frames:
     path = Path(path)
     if not path.is_file():
         raise FramesError(f"{path}: render file not found (run the render stage)")
-    try:
-        with h5py.File(path, "r") as f:
-            schema = f.attrs.get("schema")
-            if schema not in FRAMES_SCHEMAS_READ:
-                raise FramesError(f"{path}: schema {schema!r}, expected {FRAMES_SCHEMA!r}")
-            attrs = dict(f.attrs)
-            K = f["K"][()]
-            camera = Camera(width=int(attrs["width"]), height=int(attrs["height"]),
-                            fx=float(K[0, 0]), fy=float(K[1, 1]), cx=float(K[0, 2]),
-                            cy=float(K[1, 2]))
-            graph = ViewGraph(T_world_cam=f["T_world_cam"][()], neighbours=f["neighbours"][()],
-                              move=f["move"][()], move2=f["move2"][()])
-            depth = np.empty((0, camera.height, camera.width), np.float32)
-            if load_depth and schema == FRAMES_SCHEMA:
-                ds = f["depth_steps"]
-                step = float(attrs["depth_step_m"])
-                depth = np.empty(ds.shape, np.float32)
-                for lo in range(0, len(ds), _DECODE_FRAMES):
-                    depth[lo:lo + _DECODE_FRAMES] = decode_depth(ds[lo:lo + _DECODE_FRAMES],
-                                                                 step)
-            elif load_depth:
-                depth = f["depth_m"][()]
-    except FramesError:
-        raise
-    except (OSError, KeyError, ValueError, RuntimeError, TypeError) as exc:
-        raise FramesError(f"{path}: unreadable or truncated render file, or a checksum failed "
-                          f"({type(exc).__name__}: {exc})") from None
+    with read_guard(lambda reason: FramesError(f"{path}: {reason}"), "render file",
+                    (FramesError,)), h5py.File(path, "r") as f:
+        schema = f.attrs.get("schema")
+        if schema not in FRAMES_SCHEMAS_READ:
+            raise FramesError(f"{path}: schema {schema!r}, expected {FRAMES_SCHEMA!r}")
+        attrs = dict(f.attrs)
+        K = f["K"][()]
+        camera = Camera(width=int(attrs["width"]), height=int(attrs["height"]),
+                        fx=float(K[0, 0]), fy=float(K[1, 1]), cx=float(K[0, 2]),
+                        cy=float(K[1, 2]))
+        graph = ViewGraph(T_world_cam=f["T_world_cam"][()], neighbours=f["neighbours"][()],
+                          move=f["move"][()], move2=f["move2"][()])
+        depth = np.empty((0, camera.height, camera.width), np.float32)
+        if load_depth and schema == FRAMES_SCHEMA:
+            ds = f["depth_steps"]
+            step = float(attrs["depth_step_m"])
+            depth = np.empty(ds.shape, np.float32)
+            for lo in range(0, len(ds), _DECODE_FRAMES):
+                depth[lo:lo + _DECODE_FRAMES] = decode_depth(ds[lo:lo + _DECODE_FRAMES],
+                                                             step)
+        elif load_depth:
+            depth = f["depth_m"][()]
     if load_depth and depth.shape[0] != graph.n_views:
         raise FramesError(f"{path}: {depth.shape[0]} depth frames for {graph.n_views} views")
     return Frames(depth_m=depth, graph=graph, camera=camera, attrs=attrs)
