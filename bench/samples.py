@@ -31,8 +31,9 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 
 from nbv.common.config import load_params  # noqa: E402
+from nbv.history.reference import reference_sample  # noqa: E402
 from nbv.history.room_volume import room_volume  # noqa: E402
-from nbv.history.samples import build_room_samples, reference_sample  # noqa: E402
+from nbv.history.samples import build_room_samples  # noqa: E402
 from nbv.history.utility import MapGeometry  # noqa: E402
 from nbv.scenes.build import build_scene  # noqa: E402
 from nbv.scenes.frames import FRAMES_FILE, Frames, read_frames  # noqa: E402

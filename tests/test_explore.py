@@ -36,11 +36,11 @@ from nbv.explore.strategies import (
     OracleDepth,
     build_strategies,
     count_unknown,
-    count_unknown_reference,
     lookahead,
     pixel_rays_unit,
 )
 from nbv.history.oracle import lookahead_frames
+from nbv.history.reference import count_unknown_reference
 from nbv.history.room_volume import observe_room
 from nbv.history.samples import RoomContext, process_views, view_inputs
 from nbv.history.utility import DEFAULT_MAP, INPUT_SIZE, utility_map, utility_map_reference
@@ -756,8 +756,9 @@ def test_combgain_entropy_equals_a_numpy_loop(fx, models_dir):
     """CombGain's gain at the view j = move[v, m]: the mean over its utility-map rays
     (every 6th row and column here) of the unknown voxels each ray walks through,
     within 5.5 m, before its first occupied voxel, counted with the numpy traversal."""
+    from nbv.history.reference import traverse_reference
     from nbv.history.utility import map_rays_cam
-    from nbv.history.volume import OCCUPIED, UNKNOWN, traverse_reference
+    from nbv.history.volume import OCCUPIED, UNKNOWN
 
     room, g = fx["room"], fx["graph"]
     (cg,), skipped = build_strategies(("CombGain",), explore_cfg(combgain_ray_stride=6),

@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 import trimesh
 
+from nbv.history.reference import integrate_reference
 from nbv.history.volume import (
     FREE,
     HIT_BACKOFF_M,
     OCCUPIED,
     empty_state,
     integrate,
-    integrate_reference,
     make_grid,
     max_ray_length,
     observe_frames,

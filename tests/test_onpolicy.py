@@ -17,7 +17,8 @@ from nbv.explore.room import make_room
 from nbv.explore.simulate import run_episode
 from nbv.explore.strategies import Strategy, build_strategies
 from nbv.history.oracle import label_from_gains
-from nbv.history.samples import reference_sample, view_inputs
+from nbv.history.reference import reference_sample
+from nbv.history.samples import view_inputs
 from nbv.history.utility import DEFAULT_MAP, INPUT_SIZE, utility_input
 from nbv.learn.onpolicyfile import (
     ONPOLICY_SCHEMA,
@@ -118,7 +119,7 @@ def test_every_decision_state_is_kept_once(collected):
 
 def test_a_stored_state_recomputes_from_its_provenance(fx, collected):
     """From the mask alone (the depth frames integrated from scratch,
-    ``nbv.history.samples.reference_sample``): the same gains, label, ties, utility map and
+    ``nbv.history.reference.reference_sample``): the same gains, label, ties, utility map and
     input; the depth inputs are the samples stage's; and rerunning the run named by
     (policy, start, seed) for ``step`` moves reaches the same view and visited set."""
     a, room = collected["arrays"], fx["room"]

@@ -7,14 +7,9 @@ import numpy as np
 import pytest
 
 from nbv.history.oracle import label_from_gains
+from nbv.history.reference import reference_sample
 from nbv.history.room_volume import observe_room
-from nbv.history.samples import (
-    RoomContext,
-    process_views,
-    reference_sample,
-    room_samples,
-    view_combinations,
-)
+from nbv.history.samples import RoomContext, process_views, room_samples, view_combinations
 from nbv.history.utility import DEFAULT_MAP, INPUT_SIZE, MapGeometry, scaled_depth_box, utility_inputs
 from nbv.history.volume import make_grid, sphere_free_voxels
 from nbv.scenes.build import build_scene

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from nbv.history.reference import integrate_reference, traverse_reference
 from nbv.history.volume import (
     FREE,
     OCCUPIED,
@@ -12,11 +13,9 @@ from nbv.history.volume import (
     dome_surface,
     empty_state,
     integrate,
-    integrate_reference,
     make_grid,
     observe_frames,
     sphere_free_voxels,
-    traverse_reference,
 )
 from nbv.scenes.render import render_views
 from nbv.scenes.views import make_view_graph

@@ -145,23 +145,6 @@ def count_unknown(state: np.ndarray, grid, T_world_cam: np.ndarray, rays_cam: np
                                      1.0 / grid.voxel_size_m, buf, stamp, np.int32(tag)))
 
 
-def count_unknown_reference(state: np.ndarray, grid, T_world_cam: np.ndarray,
-                            rays_cam: np.ndarray, max_range_m: float) -> int:
-    """``count_unknown`` one ray at a time in numpy (``nbv.history.volume.traverse_reference``;
-    slow, for tests)."""
-    from nbv.history.volume import OCCUPIED, UNKNOWN, traverse_reference
-
-    T = np.asarray(T_world_cam, dtype=np.float64)
-    seen: set[int] = set()
-    for d in rays_cam @ T[:3, :3].T:
-        for x in traverse_reference(T[:3, 3], d, max_range_m, grid):
-            if state[x] == OCCUPIED:
-                break
-            if state[x] == UNKNOWN:
-                seen.add(int(x))
-    return len(seen)
-
-
 def entropy_gain(state: np.ndarray, grid, T_world_cam: np.ndarray, rays_cam: np.ndarray,
                  max_range_m: float) -> float:
     """Mean entropy (bits) per ray of the unit camera-frame rays of a pose (CombGain)."""

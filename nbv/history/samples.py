@@ -18,8 +18,8 @@ is computed once per room (``nbv.history.volume.observe_frames``). Per view, the
 of its local frames (v and its neighbours, one bit each) are scattered into dense bit
 grids, each utility ray's voxels are gathered once (``nbv.history.utility.ViewRays``), and
 every history of that view is then one bit mask: its utility map and its four gains
-come from bit tests, without integrating any frame again. ``reference_sample`` is the
-straightforward path (integrate the history and the look-ahead frames from scratch);
+come from bit tests, without integrating any frame again. ``nbv.history.reference.reference_sample``
+is the straightforward path (integrate the history and the look-ahead frames from scratch);
 tests and ``bench/samples.py`` require both to give identical arrays.
 
 Work is spread over views: ``jobs`` local worker processes (fork), or a Dask
@@ -48,9 +48,8 @@ from nbv.history.utility import (
     ViewRays,
     resize_input,
     scaled_depth_input,
-    utility_map_reference,
 )
-from nbv.history.volume import OCCUPIED, FrameObservations, Grid, empty_state, integrate
+from nbv.history.volume import FrameObservations
 
 
 def room_seed(seed: int, room: str) -> list[int]:
@@ -220,28 +219,6 @@ def view_inputs(depth_m: np.ndarray, camera: Camera, size: int,
 # --------------------------------------------------------------------------- #
 # The straightforward path
 # --------------------------------------------------------------------------- #
-def reference_sample(depth_m: np.ndarray, T_world_cam: np.ndarray, camera: Camera, grid: Grid,
-                     sphere_free: np.ndarray, move: np.ndarray, view: int, history,
-                     depth_max_m: float, pixel_stride: int, lookahead: int,
-                     geometry: MapGeometry) -> tuple[np.ndarray, np.ndarray]:
-    """(utility_map (H, W) uint8, gains (4,) int32) of one sample, integrating the
-    history and each direction's look-ahead frames (K = ``lookahead``) from scratch."""
-    state = empty_state(grid, sphere_free)
-    for f in [view, *history]:
-        integrate(state, grid, depth_m[f], T_world_cam[f], camera, depth_max_m, pixel_stride)
-    umap = utility_map_reference(state, grid, T_world_cam[view], depth_max_m, geometry)
-    base = np.count_nonzero(state == OCCUPIED)
-    gains = np.full(4, -1, dtype=np.int32)
-    for m in range(4):
-        ahead = lookahead_frames(move, view, m, lookahead)
-        if not ahead:
-            continue
-        s2 = state.copy()
-        for f in ahead:
-            integrate(s2, grid, depth_m[f], T_world_cam[f], camera, depth_max_m, pixel_stride)
-        gains[m] = np.count_nonzero(s2 == OCCUPIED) - base
-    return umap, gains
-
 
 
 # --------------------------------------------------------------------------- #

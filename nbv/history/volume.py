@@ -28,7 +28,7 @@ frames again. A voxel hit once and passed through later stays occupied here, whe
 OctoMap would turn it free again.
 
 Two implementations of the traversal: ``integrate`` (numba, Amanatides & Woo) and
-``integrate_reference`` (numpy, per ray: all plane crossings sorted, one voxel per
+``nbv.history.reference.integrate_reference`` (numpy, per ray: all plane crossings sorted, one voxel per
 segment), which the tests require to agree voxel for voxel.
 """
 
@@ -199,7 +199,8 @@ def walk_start(o, d, origin, shape, inv_v):
 
     The one traversal of the project: ``traverse`` and every kernel that walks rays
     (observations, utility maps, Count) step with these two, so they all enter the same
-    voxels in the same order, and ``traverse_reference`` (plain numpy) checks them."""
+    voxels in the same order, and ``nbv.history.reference.traverse_reference`` (plain
+    numpy) checks them."""
     nx, ny, nz = shape[0], shape[1], shape[2]
     p0 = o[0] * inv_v - origin[0]
     p1 = o[1] * inv_v - origin[1]
@@ -335,55 +336,6 @@ def integrate(state: np.ndarray, grid: Grid, depth_m: np.ndarray, T_world_cam: n
     _integrate_kernel(state, o, dirs, depth, ray_ends(dirs, depth, depth_max_m),
                       grid.origin_index, np.array(grid.shape, dtype=np.int64),
                       1.0 / grid.voxel_size_m, buf)
-
-
-# --------------------------------------------------------------------------- #
-# numpy reference
-# --------------------------------------------------------------------------- #
-def traverse_reference(o: np.ndarray, d: np.ndarray, t_end: float, grid: Grid) -> np.ndarray:
-    """Flat indices of the voxels the ray o + t d enters at t < t_end, in order,
-    stopping at the grid boundary: every plane crossing in (0, t_end) sorted, one
-    voxel per segment (its midpoint's cell). Plain numpy, for tests."""
-    inv_v = 1.0 / grid.voxel_size_m
-    p = np.asarray(o) * inv_v - grid.origin_index
-    dv = np.asarray(d) * inv_v
-    ts = [np.zeros(1)]
-    for a in range(3):
-        if dv[a] == 0:
-            continue
-        end = p[a] + t_end * dv[a]
-        planes = np.arange(np.floor(min(p[a], end)) + 1, np.ceil(max(p[a], end)))
-        t = (planes - p[a]) / dv[a]
-        ts.append(t[(t > 0) & (t < t_end)])
-    t = np.unique(np.concatenate(ts))
-    t_next = np.append(t[1:], t_end)
-    mid = (t + t_next) / 2
-    cells = np.floor(p[None] + mid[:, None] * dv[None]).astype(np.int64)
-    inside = np.all((cells >= 0) & (cells < np.array(grid.shape)), axis=1)
-    first_out = np.flatnonzero(~inside)
-    if len(first_out):
-        cells = cells[: first_out[0]]
-    return grid.flat(cells) if len(cells) else np.zeros(0, dtype=np.int64)
-
-
-def integrate_reference(state: np.ndarray, grid: Grid, depth_m: np.ndarray,
-                        T_world_cam: np.ndarray, camera: Camera, depth_max_m: float,
-                        pixel_stride: int) -> None:
-    """The same as ``integrate``, one ray at a time in numpy (slow; for tests): each ray
-    walked to its end of ``ray_ends``, a return occupying the voxel there."""
-    o, dirs, depth = frame_rays(depth_m, T_world_cam, camera, pixel_stride)
-    inv_v = 1.0 / grid.voxel_size_m
-    for d, z, t_end in zip(dirs, depth, ray_ends(dirs, depth, depth_max_m)):
-        voxels = traverse_reference(o, d, t_end, grid)
-        hv = -1
-        if z > 0:
-            cell = np.floor((o + t_end * d) * inv_v).astype(np.int64) - grid.origin_index
-            if np.all((cell >= 0) & (cell < np.array(grid.shape))):
-                hv = int(grid.flat(cell[None])[0])
-        free = voxels[(voxels != hv) & (state[voxels] != OCCUPIED)]
-        state[free] = FREE
-        if hv >= 0:
-            state[hv] = OCCUPIED
 
 
 # --------------------------------------------------------------------------- #

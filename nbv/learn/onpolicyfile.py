@@ -33,7 +33,7 @@ Attributes: ``schema``, ``room``, ``round``, ``policies`` (JSON list), ``seed``,
 ``code_version``.
 
 The state of a row is the union of the views its mask holds (``nbv.history.volume``: the
-order does not matter), so ``nbv.history.samples.reference_sample(..., view, history=the other
+order does not matter), so ``nbv.history.reference.reference_sample(..., view, history=the other
 masked views, ...)`` recomputes its utility map and gains from the depth frames alone;
 (``policies[policy]``, ``start``, ``seed``, ``step``) reruns the run that reached it.
 Every dataset is Fletcher-32 checksummed, as in the samples file.
