@@ -1,11 +1,13 @@
+# make smoke : set up .venv and run the tiny project end to end in smoke/ (a few minutes)
 # make repro : set up .venv and run the pipeline (dvc repro) on the built-in rooms
-# make test  : set up .venv and run the test suite
+# make test  : set up .venv and run the whole test suite (the end-to-end tier included)
+# make test-fast : every test but the end-to-end tier (marked e2e), for the edit-test loop
 # make ablations [JOBS=N] : queue the paper's design ablations as DVC experiments on the
 #              reproduced default run, run them N at a time, write eval/ablations/
 # make large : the larger configuration (20 more training rooms, CNN2D and CNN5D trained
 #              until the validation loss stops improving) as one DVC experiment
-# make large-onpolicy : the same with one on-policy round (CNN5D@r1; README "The larger
-#              configuration"); after make large only the round and what follows run
+# make large-onpolicy : the same with one on-policy round (CNN5D@r1; docs/results-large.md);
+#              after make large only the round and what follows run
 PYTHON ?= python3
 JOBS   ?= 1
 VENV   := .venv
@@ -14,14 +16,21 @@ STAMP  := $(VENV)/.installed
 export NUMBA_THREADING_LAYER := omp
 export PATH := $(CURDIR)/$(BIN):$(PATH)
 
-.PHONY: repro test lint venv system-deps bench ablations large large-onpolicy clean-venv
+.PHONY: repro smoke test test-fast lint venv system-deps bench ablations large large-onpolicy clean-venv
 
 repro: venv
 	dvc repro
 
+smoke: venv
+	$(BIN)/python scripts/smoke.py
+
 test: venv
 	$(BIN)/ruff check --no-cache .
-	$(BIN)/python -m pytest -q -n 2 --dist loadfile
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile --durations=15
+
+test-fast: venv
+	$(BIN)/ruff check --no-cache .
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "not e2e" --durations=10
 
 ablations: venv
 	$(BIN)/python scripts/ablations.py --jobs $(JOBS)

@@ -19,7 +19,7 @@ from nbv.history.samplefile import read_samples
 from . import tiny_project
 from .tiny_project import run
 
-pytestmark = pytest.mark.slow
+pytestmark = pytest.mark.e2e
 
 SAMPLES_READERS = sorted(["dataset", "evaluate", "explore", "samples@morse", "samples@room_000",
                           "train@CNN2D", "train@CNN5D", "onpolicy@r1", "dataset_onpolicy@r1",

@@ -95,7 +95,7 @@ def local(tmp_path_factory):
     return d
 
 
-@pytest.mark.slow
+@pytest.mark.e2e
 def test_two_rooms_on_a_local_cluster_give_the_same_bytes(local):
     """Two worker processes of two threads each (tasks of one worker share its memory)."""
     with LocalCluster(n_workers=2, threads_per_worker=2, processes=True,
@@ -140,7 +140,7 @@ def _removed_workers(dask_scheduler) -> list[dict]:
             if isinstance(e, dict) and e.get("action") == "remove-worker"]
 
 
-@pytest.mark.slow
+@pytest.mark.e2e
 def test_a_worker_killed_mid_room_is_replaced_and_the_room_is_complete(local):
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                       dashboard_address=None) as cluster:
@@ -166,7 +166,7 @@ def test_a_worker_killed_mid_room_is_replaced_and_the_room_is_complete(local):
     _same_room_files(local / "local", local / "killed", rooms=("room_000",))
 
 
-@pytest.mark.slow
+@pytest.mark.e2e
 def test_a_tls_scheduler_with_the_params_certificates(local, tmp_path):
     sec = Security.temporary()  # a self-signed certificate: its own authority
     files = {"tls_ca_file": sec.tls_ca_file, "tls_client_cert": sec.tls_client_cert,

@@ -3,6 +3,8 @@ DVC stage deps equal to the code each stage runs."""
 
 from __future__ import annotations
 
+import re
+
 import pytest
 import yaml
 
@@ -81,8 +83,9 @@ def test_the_layers_are_documented(project):
     """docs/architecture.md names every package and module (``learn.train``)."""
     mods, _ = project
     text = (ROOT / "docs" / "architecture.md").read_text()
-    missing = [m for m in _layer_of(mods)
-               if m.startswith("nbv.") and f"`{m.removeprefix('nbv.')}`" not in text]
+    missing = [m for m in _layer_of(mods) if m.startswith("nbv.")
+               and not {f"`{m.removeprefix('nbv.')}`", f"`{m.removeprefix('nbv.')}/`"} & {
+                   w for w in re.findall(r"`[^`]+`", text)}]
     assert missing == []
 
 

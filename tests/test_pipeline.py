@@ -17,7 +17,7 @@ from nbv.scenes.frames import read_frames
 
 from .conftest import ROOT
 
-pytestmark = pytest.mark.slow
+pytestmark = pytest.mark.e2e
 
 
 def _run(cmd, cwd):
