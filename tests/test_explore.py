@@ -659,6 +659,7 @@ def test_combgain_gain_leads_and_cnndepth_breaks_near_ties(models_dir):
     assert np.argmax(cg.scores(0, None)) == 1
 
 
+@pytest.mark.e2e
 def test_stage_end_to_end(tmp_path, params, small_camera):
     """The explore stage on a held-out procedural room rendered at 80 x 60 pixels."""
     import yaml

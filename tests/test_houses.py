@@ -146,6 +146,7 @@ def test_a_house_room_past_the_houses_centres_is_refused(tmp_path):
         house_room_scene("h_1", params, tmp_path / "h")
 
 
+@pytest.mark.e2e
 def test_dvc_repro_turns_a_house_into_its_rooms(tmp_path):
     """A two-storey house with ``centres: auto`` in a scratch project: ``dvc repro`` of
     one room's render runs the house stage and the room's scene stage; each room's scene

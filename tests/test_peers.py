@@ -122,6 +122,7 @@ def test_octomap_log_odds_turns_a_few_hits_free(room):
     assert differ.sum() <= 1e-4 * np.count_nonzero(state)
 
 
+@pytest.mark.e2e
 def test_surface_matches_open3d_tsdf_voxel_for_voxel(room):
     """Open3D's TSDF surface (zero crossings, voxelised at 5 cm) and our occupied voxels:
     counts within 10%, IoU >= 0.85, >= 99% of ours within one voxel (26-neighbourhood)

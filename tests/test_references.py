@@ -4,6 +4,7 @@ own comments cite exists, and every relative link of the docs resolves."""
 from __future__ import annotations
 
 import ast
+import functools
 import re
 from pathlib import Path
 
@@ -21,6 +22,7 @@ REF = re.compile(r"\bnbv((?:\.[A-Za-z_][A-Za-z0-9_]*)+)")
 SECTION = re.compile(r'((?:docs/)?[\w-]+\.md) "([^"]+)"')
 
 
+@functools.lru_cache(maxsize=None)
 def _resolve(dotted: str):
     """(module file, the name after it or None) for ``nbv.a.b.c``: the longest prefix
     that is a module or package of nbv/; (None, None) when none is."""
@@ -34,6 +36,7 @@ def _resolve(dotted: str):
     return None, None
 
 
+@functools.lru_cache(maxsize=None)
 def _top_level_names(path) -> set[str]:
     names = set()
     for node in ast.parse(path.read_text()).body:

@@ -109,6 +109,7 @@ def test_more_history_explores_more(room):
     assert maps[0] > maps[-1]
 
 
+@pytest.mark.e2e
 def test_workers_and_dask_give_identical_arrays(room):
     ctx = room["ctx"]
     small = RoomContext(**{**ctx.__dict__, "T_world_cam": ctx.T_world_cam[:24]})
@@ -233,6 +234,7 @@ def test_all_zero_drop_through_the_stage(staged, flagged, monkeypatch):
     assert summary["samples"] == int(keep.sum()) and summary["all_zero"] == 0
 
 
+@pytest.mark.e2e
 def test_dask_path_of_frame_observation(room, small_camera):
     """observe_room on a Dask cluster (each task carries its own frames' depth) gives
     the in-process observations, list for list."""
