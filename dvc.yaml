@@ -262,7 +262,7 @@ stages:
         - metrics/train/${item}/metrics.json:
             cache: false
 
-  # On-policy samples (README "On-policy samples"): r0 = the paper-recipe models, then per
+  # On-policy samples (docs/pipeline.md "On-policy rounds"): r0 = the paper-recipe models, then per
   # round of onpolicy.rounds (unrolled: each names the round before it) the runs, the
   # mixed dataset and the model trained on it, which the next round runs.
   onpolicy_start:

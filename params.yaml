@@ -1,5 +1,5 @@
 # Parameters of the pipeline. Every key is read by some stage; loading is strict
-# (an unknown, missing or mistyped key is an error naming it). See README.md.
+# (an unknown, missing or mistyped key is an error naming it). See docs/parameters.md.
 base:
   seed: 2020                 # root seed: every random choice derives from it
   camera:                    # OpenCV pinhole intrinsics (the authors' camera file)
@@ -9,7 +9,7 @@ base:
     fy: 520.93
     cx: 310.12
     cy: 265.40
-  sphere:                    # the capture sphere of DESIGN.md section 2
+  sphere:                    # the capture sphere (docs/method.md "2. Viewpoints on the sphere")
     radius_m: 0.20
     neighbour_radius_m: 0.05
     subdivisions: 3          # 642 views
@@ -39,22 +39,23 @@ scenes:
                              # winding: auto (decided from the mesh; reversed -> flipped) | keep | flip}
     morse: {path: tests/data/morse_apartment.ply, up_axis: z, unit_scale: 1.0, centre_m: null,
             winding: auto}
-  houses: {}                 # meshes holding several rooms, one capture centre each (README
-                             # "Houses"): name: {path, up_axis, unit_scale, winding,
+  houses: {}                 # meshes holding several rooms, one capture centre each
+                             # (docs/scenes.md "Houses: a mesh holding several rooms"):
+                             # name: {path, up_axis, unit_scale, winding,
                              # centres: auto | [[x, y, z], ...], count (auto: at most),
                              # min_separation_m (auto)}; e.g.
                              # apt: {path: scans/apt.glb, up_axis: y, centres: auto, count: 4}
   house_rooms: {}            # the houses' rooms, <house>_<k>: {house, centre: k}, e.g.
                              # apt_0: {house: apt, centre: 0}; list them in rooms too
-                             # (python -m nbv.app.cli houses <house> prints both)
+                             # (nbv houses <house> prints both)
 
 render:
   backend: auto              # auto: pyrender (OpenGL; OSMesa on the CPU) up to 200,000
                              # faces, open3d (Embree ray casting) above | pyrender | open3d
-                             # (README "Render backends": the faster of the two per mesh)
+                             # (docs/rendering.md "Render backends": the faster per mesh)
   pyrender_platform: osmesa  # osmesa (CPU) | egl (GPU)
   jobs: 1                    # worker processes per room; 1 = in-process (measured fastest
-                             # here for both backends; README "Rooms per hour")
+                             # for both backends; docs/rendering.md "Render backends")
   compression: gzip          # lossless HDF5 filter for depth: none | lzf | gzip
 
 samples:
@@ -67,9 +68,10 @@ samples:
   max_grid_voxels: 200000000 # memory bound of the dense grid (about 3 bytes a voxel)
   jobs: auto                 # workers per room: threads for the frames' observations,
                              # processes for the views; auto = one per core | 1 = in-process
-  # The method's design choices (README "Ablations"; nbv/common/design.py). Files record a setting
-  # only where it differs from these values, so at these defaults they are byte for byte
-  # the files of the versions before the settings were parameters.
+  # The method's design choices (docs/ablations.md "The design parameters";
+  # nbv/common/design.py). Files record a setting only where it differs from these values,
+  # so at these defaults they are byte for byte the files of the versions before the
+  # settings were parameters.
   map_fov_deg: [108.0, 99.0] # utility map field of view, horizontal x vertical degrees: the
                              # two-step neighbourhood (the paper's); [82.8, 72.0] = one step
   map_step_deg: 0.9          # angle between map rays: 108 x 99 at 0.9 = 110 x 120 rays
@@ -78,7 +80,7 @@ samples:
   input_size: 64             # side of the networks' inputs (utility map and depth resized)
 
 cluster:                     # where render, samples and explore's runs compute; never
-                             # what: no stage's DVC parameter (README "A Dask cluster")
+                             # what: no stage's DVC parameter (docs/scaling.md "The cluster")
   scheduler: null            # Dask scheduler address (tcp://host:8786 | tls://host:8786); null = here
   tls_ca_file: null          # PEM files of a tls:// scheduler; null = Dask's own config
   tls_client_cert: null      #   (distributed.comm.tls.ca-file, .client.cert, .client.key)
@@ -86,10 +88,10 @@ cluster:                     # where render, samples and explore's runs compute;
 
 dataset:                     # balanced, split HDF5 shards (docs/dataset-schema.md)
   train_rooms: [room_000, room_001, room_002]  # never an exploration room
-  split_by: view             # the unit no two splits share (README: "Table 1: which figure
-                             # to trust"). view: all samples of a (room, view) in one split
-                             # (3 rooms are too few for room) | room: whole rooms (enough
-                             # rooms, e.g. 33) | sample: the paper's, views shared by splits
+  split_by: view             # the unit no two splits share (docs/results-classification.md
+                             # "Which figure to trust"). view: all samples of a (room, view)
+                             # in one split (3 rooms are too few for room) | room: whole rooms
+                             # (enough rooms, e.g. 33) | sample: the paper's, views shared
   fractions: [0.70, 0.15, 0.15]  # train, val, test; sum to 1
   cap_per_class: null        # at most this many samples per class (paper: 100000); null = rarest
   shard_size: 4096           # samples per HDF5 shard
@@ -116,7 +118,8 @@ train:
   partition: triangles       # direction masks of CNN4D/CNN5D/MLP4D/MLP5D inputs and BaseGain:
                              # triangles (the paper's) | halves (overlapping, as BaseGainRec)
   seed: 0                    # training replicate: 0 = the seeds of base.seed and the model's
-                             # name; 1, 2, ... = other seeds, same data (README "Seeds")
+                             # name; 1, 2, ... = other seeds, same data (docs/results-seeds.md
+                             # "Running replicates")
   lr_schedule: constant      # constant (the paper) | cosine (lr -> 0 over the epochs' steps)
   patience: null             # stop after this many epochs without a lower validation loss
   select: val_acc            # the epoch kept: val_acc (the paper) | val_loss
@@ -152,7 +155,8 @@ explore:                     # the exploration benchmark (docs/exploration.md)
   ours: null                 # quality metrics: our model vs CNN5D; null = the best on-policy
                              # model (<model>@<round>) that ran, else the best learned but CNN5D
 
-onpolicy:                    # training states from the policies' own runs (DAgger; README)
+onpolicy:                    # training states from the policies' own runs (DAgger;
+                             # docs/pipeline.md "On-policy rounds")
   rooms: null                # null = dataset.train_rooms; never an exploration or unseen room
   rounds: {r1: r0}           # unrolled rounds (DVC foreach), each naming the round before it
                              # (r0 = the paper-recipe models); add r2: r1 for a second round;

@@ -1,4 +1,4 @@
-"""The paper's design ablations as queued DVC experiments (README "Ablations").
+"""The paper's design ablations as queued DVC experiments (docs/ablations.md).
 
 Run from the project root, on a reproduced default pipeline (``dvc repro``: the
 experiments reuse its outputs, so no experiment renders a room again):

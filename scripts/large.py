@@ -1,4 +1,4 @@
-"""The larger configuration of issue 9 as one DVC experiment (README "The larger
+"""The larger configuration as one DVC experiment (docs/results-large.md "The larger
 configuration"): ``--rooms`` more seeded procedural training rooms (20 by default,
 ``room_100`` ... with seeds 100 ...) beside the default ones, whole rooms per split,
 CNN2D and CNN5D trained until the validation loss stops improving, and the

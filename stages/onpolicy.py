@@ -1,5 +1,5 @@
-"""DVC stage ``onpolicy@<round>``: one round of on-policy samples (README "On-policy
-samples"): the round's policies run in the training rooms from seeded starts; every
+"""DVC stage ``onpolicy@<round>``: one round of on-policy samples (docs/pipeline.md "On-policy
+rounds"): the round's policies run in the training rooms from seeded starts; every
 state they decide in, labelled by OracleDepth2, with its inputs and provenance
 (``nbv.explore.onpolicy``, ``nbv.learn.onpolicyfile``). ``--out`` holds the previous round's aggregate
 (``--previous``) plus this round's ``<round>/<room>/onpolicy.h5`` and summary."""

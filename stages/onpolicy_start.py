@@ -1,5 +1,5 @@
-"""DVC stage ``onpolicy_start``: round r0 of the on-policy rounds (README "On-policy
-samples"): the first round's models copied from the paper-recipe ``models/<name>``
+"""DVC stage ``onpolicy_start``: round r0 of the on-policy rounds (docs/pipeline.md "On-policy
+rounds"): the first round's models copied from the paper-recipe ``models/<name>``
 (``onpolicy.first_policies``) into ``--out-models``, and an aggregate without rounds
 (``rounds.json``) at ``--out``, so that every round reads the round before it alike."""
 

@@ -37,7 +37,7 @@ def main(argv=None) -> None:
                                     scheduler=scheduler)
     summary = summarise(arrays, vol)
     seconds = round(time.perf_counter() - t0, 1)  # printed, not stored: outputs are
-    # a function of their inputs and parameters (README, "Same inputs, same bytes")
+    # a function of their inputs and parameters (docs/reproducibility.md "Same inputs, same bytes")
     attrs = {"room": args.room, "n_views": frames.graph.n_views, "seed": base.seed,
              # samples.jobs hashed as 1: how many workers ran never changes the arrays
              "params_hash": section_hash(replace(cfg, jobs=1), design.IMPLIED)

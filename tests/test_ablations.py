@@ -41,7 +41,7 @@ CHANGES = {
 }
 # The outputs the defaults' byte identity is checked on: the samples of both rooms and
 # the dataset made from them (a second run in the test, never hashes copied from one
-# machine: renders and so samples differ between CPUs, README "Reproducibility").
+# machine: renders and so samples differ between CPUs, docs/reproducibility.md).
 SAME_BYTES = ["samples@room_000", "samples@morse", "dataset"]
 RAN = re.compile(r"^Running stage '([^']+)'", re.M)
 # Two of the four ablations, one per set of stages (the look-ahead reruns what the field

@@ -105,7 +105,7 @@ def test_repro_writes_every_room(project):
 
 
 # --------------------------------------------------------------------------- #
-# Same bytes in another folder; a killed run resumes (README "Same inputs, same bytes")
+# Same bytes in another folder; a killed run resumes (docs/reproducibility.md "Same inputs, same bytes")
 # --------------------------------------------------------------------------- #
 KILLED_STAGE = ("stages.samples", "room_000")  # a per-room stage of the tiny pipeline
 TIMING_OUTS = {"eval/exploration/timing.md", "eval/exploration/timing.json"}  # measured ms
@@ -277,7 +277,7 @@ def test_bad_params_fail_the_stage_with_the_key(project, tmp_path):
 
 
 # --------------------------------------------------------------------------- #
-# A default mesh room written with every face reversed (README "Rooms": winding)
+# A default mesh room written with every face reversed (docs/scenes.md "Winding")
 # --------------------------------------------------------------------------- #
 def test_reversed_mesh_room_repros_to_the_same_samples(tmp_path):
     """`dvc repro samples@morse` in a scratch project (80 x 60 pixels, 42 views), then

@@ -189,7 +189,7 @@ def test_render_file_reads_the_previous_schema(tmp_path, small_camera):
 def test_auto_backend_is_pyrender_for_small_meshes_and_open3d_for_scans(params):
     """``render.backend: auto`` (the default): pyrender up to the face limit, where it is
     the faster here; open3d for scan-sized meshes, where OSMesa's CPU rasteriser is not
-    (README "Render backends"). A named backend is taken as it is."""
+    (docs/rendering.md "Render backends"). A named backend is taken as it is."""
     import trimesh
 
     from nbv.scenes.render import AUTO_PYRENDER_MAX_FACES, choose_backend

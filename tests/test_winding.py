@@ -1,4 +1,4 @@
-"""Meshes wound either way (README "Rooms": winding): reversed, mixed, undecidable, and a
+"""Meshes wound either way (docs/scenes.md "Winding"): reversed, mixed, undecidable, and a
 centre inside a closed solid in both windings."""
 
 from __future__ import annotations

@@ -315,7 +315,7 @@ ROUND0 = "r0"
 @dataclass(frozen=True)
 class Onpolicy:
     """Training states from the policies' own runs in the training rooms (dataset
-    aggregation, DAgger: Ross et al. 2011; README "On-policy samples")."""
+    aggregation, DAgger: Ross et al. 2011; docs/pipeline.md "On-policy rounds")."""
 
     rooms: tuple[str, ...] | None
     """Rooms the runs visit; null = ``dataset.train_rooms``. Training rooms only: never

@@ -1,4 +1,4 @@
-"""The method's design choices that are parameters, as files record them (README "Ablations").
+"""The method's design choices that are parameters, as files record them (docs/ablations.md).
 
 Five choices of docs/method.md are parameters of ``params.yaml``:
 

@@ -1,5 +1,5 @@
-"""On-policy samples: the states a policy meets in the training rooms (README "On-policy
-samples"; dataset aggregation, DAgger, Ross et al. 2011). Library; no DVC.
+"""On-policy samples: the states a policy meets in the training rooms (docs/pipeline.md "On-policy
+rounds"; dataset aggregation, DAgger, Ross et al. 2011). Library; no DVC.
 
 The neighbourhood samples (``nbv.history.samples``) hold a view and a few of its neighbours;
 a 150-step run integrates up to 151 views, in an order no neighbourhood history has.

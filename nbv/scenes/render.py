@@ -31,7 +31,7 @@ from nbv.common.camera import Camera
 BACKENDS = ("open3d", "pyrender")
 AUTO_PYRENDER_MAX_FACES = 200_000
 """``render.backend: auto`` renders meshes of at most this many faces with pyrender
-(README "Render backends": pyrender's CPU frame time grows with the faces, open3d's
+(docs/rendering.md "Render backends": pyrender's CPU frame time grows with the faces, open3d's
 barely)."""
 
 
