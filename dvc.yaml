@@ -537,6 +537,7 @@ stages:
       - nbv/common/names.py
       - nbv/common/runner.py
       - nbv/explore/analysis.py
+      - nbv/explore/report.py
       - nbv/explore/room.py
       - nbv/explore/simulate.py
       - nbv/explore/strategies.py

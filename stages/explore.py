@@ -13,7 +13,7 @@ from nbv.common import design
 from nbv.common.config import ConfigError, load_params
 from nbv.common.io import atomic_dir
 from nbv.common.runner import ClusterError, DaskScheduler
-from nbv.explore.analysis import write_report
+from nbv.explore.report import write_report
 from nbv.explore.room import ExploreError, load_room
 from nbv.explore.simulate import run_room, summarise, trajectories
 from nbv.history.volume import VolumeError

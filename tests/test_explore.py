@@ -17,7 +17,8 @@ import yaml
 
 from nbv.common.config import ConfigError, Explore, from_dict
 from nbv.common.names import HANDCRAFTED_STRATEGIES, MODEL_INPUTS
-from nbv.explore.analysis import QUALITY_KEYS, findings, quality, write_report
+from nbv.explore.analysis import QUALITY_KEYS, findings, quality
+from nbv.explore.report import write_report
 from nbv.explore.room import make_room
 from nbv.explore.simulate import (
     Episode,
@@ -628,7 +629,7 @@ def traj_views(eps, name, start):
 
 def test_findings_list_paired_differences_of_the_learned_models(tmp_path):
     """Each learned model against CNN5D, BaseGain and OracleDepth2, ours first."""
-    from nbv.explore.analysis import findings_md
+    from nbv.explore.report import findings_md
 
     finals = {"OracleDepth2": (0.9, 0.9), "BaseGain": (0.8, 0.7), "CNN5D": (0.5, 0.6),
               "CNN2D": (0.7, 0.9), "CNNDepth": (0.2, 0.3)}
