@@ -225,6 +225,7 @@ stages:
         - nbv/learn/checkpoint.py
         - nbv/learn/inputs.py
         - nbv/learn/nets.py
+        - nbv/learn/predict.py
         - nbv/learn/resnet.py
         - nbv/learn/shards.py
         - nbv/learn/train.py
@@ -427,6 +428,7 @@ stages:
         - nbv/learn/checkpoint.py
         - nbv/learn/inputs.py
         - nbv/learn/nets.py
+        - nbv/learn/predict.py
         - nbv/learn/resnet.py
         - nbv/learn/shards.py
         - nbv/learn/train.py
@@ -491,6 +493,7 @@ stages:
       - nbv/learn/evaluate.py
       - nbv/learn/inputs.py
       - nbv/learn/nets.py
+      - nbv/learn/predict.py
       - nbv/learn/resnet.py
       - nbv/learn/shards.py
     params:

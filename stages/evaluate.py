@@ -14,17 +14,11 @@ from nbv.common import design
 from nbv.common.config import ConfigError, load_params
 from nbv.common.io import atomic_dir, write_json
 from nbv.history.samplefile import SamplesError
-from nbv.learn.checkpoint import (
-    CheckpointError,
-    ModelSkipped,
-    check_settings,
-    load_trained,
-    model_seed,
-    resolve_device,
-)
+from nbv.learn.checkpoint import CheckpointError, ModelSkipped, check_settings, load_trained
 from nbv.learn.dataset import MANIFEST_FILE, DatasetError
 from nbv.learn.evaluate import UnseenSamples, confusion_png, evaluate_model, markdown_table
 from nbv.learn.inputs import open_split
+from nbv.learn.predict import model_seed, resolve_device
 from nbv.learn.resnet import MissingWeights
 from stages._common import exit_on, stage_args
 

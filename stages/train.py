@@ -14,8 +14,8 @@ from nbv.common import design
 from nbv.common.config import load_params
 from nbv.common.io import atomic_dir
 from nbv.common.names import MLP_MODELS
-from nbv.learn.checkpoint import model_seed
 from nbv.learn.inputs import open_split
+from nbv.learn.predict import model_seed
 from nbv.learn.resnet import MissingWeights, WeightsError, require_weights
 from nbv.learn.train import copy_metrics, train_model, write_skipped
 from stages._common import exit_on, stage_args

@@ -11,8 +11,8 @@ import sys
 from nbv.common import design
 from nbv.common.config import load_params
 from nbv.common.io import atomic_dir
-from nbv.learn.checkpoint import model_seed
 from nbv.learn.inputs import open_split
+from nbv.learn.predict import model_seed
 from nbv.learn.train import copy_metrics, train_model
 from stages._common import exit_on, stage_args
 

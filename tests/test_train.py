@@ -18,11 +18,9 @@ from nbv.learn.checkpoint import (
     build_model,
     check_channels,
     load_checkpoint,
-    model_seed,
-    predict,
-    resolve_device,
 )
 from nbv.learn.inputs import ArrayData, find_shards
+from nbv.learn.predict import model_seed, predict, resolve_device
 from nbv.learn.resnet import resnet101
 from nbv.learn.train import SOFT_KEYS, soft_targets, target_loss, train_model
 

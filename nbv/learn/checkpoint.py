@@ -1,4 +1,5 @@
-"""Trained models on disk: the checkpoint format, its checks, and running a model.
+"""Trained models on disk: the checkpoint format and its checks (running a model, its
+seed, device and batches: ``nbv.learn.predict``).
 
 Checkpoint (``model.pt``; ``torch.save`` of a dict of plain Python values and tensors,
 read with ``weights_only=True``): ``schema`` (``CHECKPOINT_SCHEMA``), ``model``,
@@ -29,12 +30,10 @@ from __future__ import annotations
 import dataclasses
 import json
 import zipfile
-import zlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
-import numpy as np
 import torch
 from torch import nn
 
@@ -44,7 +43,7 @@ from nbv.common.config import ConfigError, from_dict
 from nbv.common.config import Train as TrainConfig
 from nbv.common.io import atomic_path, write_json
 from nbv.common.names import CNN_MODELS, MODEL_INPUTS
-from nbv.learn.inputs import Data, n_channels, uses_partition
+from nbv.learn.inputs import n_channels, uses_partition
 from nbv.learn.nets import MLPConfig, NetConfig, config_to_dict, model_from_config
 
 CHECKPOINT_SCHEMA = "nbv-checkpoint/1"
@@ -58,63 +57,6 @@ class CheckpointError(ValueError):
 
 class ModelSkipped(Exception):
     """Training skipped this model (``skipped.json``); ``str()`` says why."""
-
-
-# --------------------------------------------------------------------------- #
-# Seeds and devices
-# --------------------------------------------------------------------------- #
-def model_seed(base_seed: int, model: str, replicate: int = 0) -> int:
-    """The seed of one model's training, from the root seed and the model's name (adding
-    a model to the list changes no other model's seed); ``replicate`` (``train.seed``)
-    k > 0 gives the k-th other seed, 0 the seed of the versions before it existed."""
-    ss = np.random.SeedSequence([base_seed, zlib.crc32(model.encode())]
-                                + ([int(replicate)] if replicate else []))
-    return int(ss.generate_state(1)[0])
-
-
-def resolve_device(device: str, key: str = "train.device") -> torch.device:
-    """``auto`` -> CUDA when available, else CPU; ``cuda`` without a GPU is an error."""
-    if device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if device == "cuda" and not torch.cuda.is_available():
-        raise ConfigError(f"{key}: 'cuda' but torch sees no CUDA device "
-                          f"(torch {torch.__version__}); use auto or cpu")
-    if device not in ("cpu", "cuda"):
-        raise ConfigError(f"{key}: expected one of ['auto', 'cpu', 'cuda'], got {device!r}")
-    return torch.device(device)
-
-
-# --------------------------------------------------------------------------- #
-# Batches
-# --------------------------------------------------------------------------- #
-def _tensors(batch, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
-    """A (inputs, labels) batch of numpy arrays or CPU tensors on ``device``: float32
-    inputs (channels-last when 4-D) and int64 labels."""
-    x, y = batch
-    x = torch.as_tensor(x, dtype=torch.float32).to(device)
-    y = torch.as_tensor(y, dtype=torch.int64).to(device)
-    if x.ndim == 4:
-        x = x.contiguous(memory_format=torch.channels_last)
-    return x, y
-
-
-def _check_labels(y: torch.Tensor) -> None:
-    if len(y) and (int(y.min()) < 0 or int(y.max()) > 3):
-        raise ValueError(f"labels must be 0..3 (up, down, left, right), got "
-                         f"{int(y.min())}..{int(y.max())}")
-
-
-def batches(data: Data, indices: np.ndarray, batch_size: int, device: torch.device,
-            progress: bool = False, desc: str = "") -> Iterator[tuple[torch.Tensor, torch.Tensor]]:
-    """(inputs, labels) tensors on ``device`` of ``data[indices]`` in consecutive
-    batches of ``batch_size``, labels checked to be 0..3; a tqdm bar when ``progress``."""
-    from tqdm.auto import tqdm
-
-    for s in tqdm(range(0, len(indices), batch_size), desc=desc, leave=False,
-                  disable=not progress, unit="batch"):
-        x, y = _tensors(data.batch(indices[s:s + batch_size]), device)
-        _check_labels(y)
-        yield x, y
 
 
 # --------------------------------------------------------------------------- #
@@ -307,17 +249,3 @@ def build_model(ckpt: Checkpoint, weights_path: str | Path | None = None,
     return model
 
 
-def predict(model: nn.Module, data: Data, indices: np.ndarray, batch_size: int,
-            device: str | torch.device = "cpu", progress: bool = False,
-            desc: str = "predict") -> tuple[np.ndarray, np.ndarray]:
-    """(predicted labels, true labels) of ``data[indices]``, both (len,) int64."""
-    device = torch.device(device)
-    model.eval()
-    preds, labels = [], []
-    with torch.inference_mode():
-        for x, y in batches(data, indices, batch_size, device, progress, desc):
-            preds.append(model(x).argmax(1).cpu().numpy())
-            labels.append(y.cpu().numpy())
-    if not preds:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    return np.concatenate(preds).astype(np.int64), np.concatenate(labels).astype(np.int64)

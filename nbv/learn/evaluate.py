@@ -107,9 +107,10 @@ def evaluate_model(checkpoint, test_data, batch_size: int = 256, device: str = "
     ``test_data`` (``nbv.learn.inputs.Data``). Returns the ``classification_metrics`` plus
     ``model``, ``epoch`` (of the checkpoint), ``n_test`` and ``confusion`` (4 x 4 list).
     Raises CheckpointError for a bad checkpoint or a channel mismatch."""
-    from nbv.learn.checkpoint import Checkpoint, build_model, check_channels, load_checkpoint, predict
+    from nbv.learn.checkpoint import Checkpoint, build_model, check_channels, load_checkpoint
     from nbv.learn.inputs import subset
     from nbv.learn.nets import ExHistCNN, for_inference
+    from nbv.learn.predict import predict
 
     ckpt = checkpoint if isinstance(checkpoint, Checkpoint) else load_checkpoint(checkpoint)
     check_channels(ckpt, test_data.n_channels)

@@ -28,7 +28,7 @@ timings (``TIMING_KEYS``) with the metrics, for the caller to print.
 
 The checkpoint format is ``nbv.learn.checkpoint``'s.
 
-Randomness: one integer seed per model (``nbv.learn.checkpoint.model_seed``). Weight initialisation and
+Randomness: one integer seed per model (``nbv.learn.predict.model_seed``). Weight initialisation and
 dropout draw from torch's generator seeded with it inside ``torch.random.fork_rng``
 (the caller's generator state is restored afterwards); the training subset and the
 per-epoch shuffles from ``np.random.default_rng([seed, ...])``. On the CPU, the same
@@ -54,9 +54,10 @@ from nbv.common.config import Train as TrainConfig
 from nbv.common.io import atomic_path, write_json
 from nbv.common.names import MLP_MODELS, MODEL_INPUTS
 from nbv.learn import checkpoint
-from nbv.learn.checkpoint import CHECKPOINT_FILE, batches, resolve_device, save_checkpoint
+from nbv.learn.checkpoint import CHECKPOINT_FILE, save_checkpoint
 from nbv.learn.inputs import ArrayData, Data, n_channels, subset
 from nbv.learn.nets import make_model
+from nbv.learn.predict import batches, resolve_device
 
 HISTORY_FILE = "history.csv"
 METRICS_FILE = "metrics.json"
