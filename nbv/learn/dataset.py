@@ -463,6 +463,20 @@ def write_dataset(pool: Pool, splits: dict[str, np.ndarray],
     return manifest
 
 
+def row_blocks(path: Path, row: np.ndarray, selected: np.ndarray):
+    """(the selected indices whose file rows fall in the block, the block's first row,
+    the block's maps) for each block of ``BLOCK_ROWS`` rows of the samples or on-policy
+    file ``path`` that holds a selected row (``row[i]``: the file row of index i); the
+    file is read once, in row order."""
+    rows = row[selected]
+    for lo in range(0, int(rows.max()) + 1, BLOCK_ROWS):
+        sel = selected[(rows >= lo) & (rows < lo + BLOCK_ROWS)]
+        if not len(sel):
+            continue
+        hi = int(row[sel].max()) + 1
+        yield sel, lo, read_rows(path, ("utility", "utility_map"), lo, hi)
+
+
 def neighbourhood_parts(pool: Pool, r: int, which: np.ndarray):
     """(split, pool indices, shard arrays) of room ``r``'s selected samples, in blocks of
     ``BLOCK_ROWS`` rows of its samples file (each file read once)."""
@@ -471,13 +485,7 @@ def neighbourhood_parts(pool: Pool, r: int, which: np.ndarray):
     if not len(in_room):
         return
     views, _ = read_samples(path, ["depth", "scaled_depth"])
-    rows = pool.row[in_room]
-    for lo in range(0, int(rows.max()) + 1, BLOCK_ROWS):
-        sel = in_room[(rows >= lo) & (rows < lo + BLOCK_ROWS)]
-        if not len(sel):
-            continue
-        hi = int(pool.row[sel].max()) + 1
-        block = read_rows(path, ("utility", "utility_map"), lo, hi)
+    for sel, lo, block in row_blocks(path, pool.row, in_room):
         for si, s in enumerate(SPLITS):
             mine = sel[which[sel] == si]
             if not len(mine):  # under split_by: room a room's samples are in one split

@@ -19,9 +19,8 @@ from nbv.common.config import ConfigError
 from nbv.common.config import Dataset as DatasetConfig
 from nbv.common.io import write_json
 from nbv.common.names import DIRECTIONS
-from nbv.history.samplefile import MAX_HISTORY, read_rows, read_samples
+from nbv.history.samplefile import MAX_HISTORY, read_samples
 from nbv.learn.dataset import (
-    BLOCK_ROWS,
     MANIFEST_FILE,
     DatasetError,
     Pool,
@@ -33,6 +32,7 @@ from nbv.learn.dataset import (
     manifest_of,
     neighbourhood_parts,
     params_hash,
+    row_blocks,
     shard_attrs,
     split_index,
     write_splits,
@@ -256,13 +256,7 @@ def _onpolicy_parts(opool: OnpolicyPool, fi: int, which: np.ndarray, views_n: di
         if not np.array_equal(views[k], views_n[k]):
             raise DatasetError(f"{path}: the views' {k} input differs from the room's samples "
                                "file (stale on-policy samples: rerun the onpolicy stages)")
-    rows = opool.row[in_file]
-    for lo in range(0, int(rows.max()) + 1, BLOCK_ROWS):
-        sel = in_file[(rows >= lo) & (rows < lo + BLOCK_ROWS)]
-        if not len(sel):
-            continue
-        hi = int(opool.row[sel].max()) + 1
-        block = read_rows(path, ("utility", "utility_map"), lo, hi)
+    for sel, lo, block in row_blocks(path, opool.row, in_file):
         for si, s in enumerate(SPLITS):
             mine = sel[which[sel] == si]
             n, local = len(mine), opool.row[mine] - lo

@@ -51,7 +51,7 @@ import numpy as np
 from nbv import __version__
 from nbv.common import design
 from nbv.common.h5 import atomic_h5, read_guard, row_filters
-from nbv.common.io import write_json
+from nbv.common.io import read_json, write_json
 from nbv.common.names import MODELS
 from nbv.history.samplefile import SAMPLE_KEYS, VIEW_KEYS, SamplesError, schema
 
@@ -148,12 +148,7 @@ def read_rounds(folder: str | Path) -> dict:
     """``<folder>/rounds.json`` of an on-policy aggregate (``nbv.explore.onpolicy``): the rounds
     it holds, in order, and each one's files per room."""
     path = Path(folder) / ROUNDS_FILE
-    if not path.is_file():
-        raise OnpolicyError(f"{path}: not found (run the onpolicy stages)")
-    try:
-        rounds = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise OnpolicyError(f"{path}: not valid JSON ({exc})") from None
+    rounds = read_json(path, OnpolicyError, "not found (run the onpolicy stages)")
     if not isinstance(rounds, dict) or not isinstance(rounds.get("rounds"), list):
         raise OnpolicyError(f"{path}: expected {{\"rounds\": [...]}}")
     return rounds

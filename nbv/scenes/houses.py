@@ -34,7 +34,6 @@ The result depends only on the mesh and the parameters (no randomness).
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,7 +42,7 @@ import trimesh
 
 from nbv import __version__
 from nbv.common.config_data import DataParams, House
-from nbv.common.io import atomic_path, write_json
+from nbv.common.io import atomic_path, read_json, write_json
 from nbv.scenes.scenefile import SCENE_MESH, Scene, SceneError, load_mesh_file
 
 HOUSE_META = "house.json"
@@ -245,13 +244,8 @@ def write_house(house: HouseFolder, out_dir: str | Path) -> None:
 
 def read_house(house_dir: str | Path) -> HouseFolder:
     house_dir = Path(house_dir)
-    meta_path = house_dir / HOUSE_META
-    if not meta_path.is_file():
-        raise SceneError(f"{meta_path}: house metadata not found (run the houses stage)")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise SceneError(f"{meta_path}: not valid JSON ({exc})") from None
+    meta = read_json(house_dir / HOUSE_META, SceneError,
+                     "house metadata not found (run the houses stage)")
     return HouseFolder(mesh=load_mesh_file(house_dir / SCENE_MESH), meta=meta)
 
 

@@ -9,14 +9,13 @@ both use.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import trimesh
 
-from nbv.common.io import atomic_path, write_json
+from nbv.common.io import atomic_path, read_json, write_json
 
 SCENE_MESH = "mesh.ply"
 SCENE_META = "scene.json"
@@ -128,13 +127,8 @@ def write_scene(scene: Scene, out_dir: str | Path) -> None:
 def read_scene(scene_dir: str | Path) -> Scene:
     """Read a scene folder written by ``write_scene``."""
     scene_dir = Path(scene_dir)
-    meta_path = scene_dir / SCENE_META
-    if not meta_path.is_file():
-        raise SceneError(f"{meta_path}: scene metadata not found (run the scenes stage)")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise SceneError(f"{meta_path}: not valid JSON ({exc})") from None
+    meta = read_json(scene_dir / SCENE_META, SceneError,
+                     "scene metadata not found (run the scenes stage)")
     mesh = load_mesh_file(scene_dir / SCENE_MESH)
     return Scene(name=meta["room"], mesh=mesh,
                  centre_m=np.asarray(meta["centre_m"], dtype=np.float64), provenance=meta)
