@@ -36,6 +36,10 @@ def test_every_metric_and_plot_is_uncached():
 def test_uncached_results_are_not_git_ignored():
     paths = [p for _, _, p in _uncached_results()]
     assert "eval/exploration/metrics.json" in paths and "metrics/dataset.json" in paths
+    # the models' best-epoch metrics and training curves, so that dvc metrics diff and
+    # dvc exp show compare every metric (the models themselves stay in DVC's cache)
+    assert {"metrics/train/${item}/metrics.json", "metrics/train/${item}/history.csv",
+            "metrics/train_onpolicy/${key}/metrics.json"} <= set(paths)
     res = subprocess.run(["git", "check-ignore", "--no-index", *paths], cwd=ROOT,
                          capture_output=True, text=True)
     assert res.stdout.strip() == "", f"git ignores results dvc exp show compares:\n{res.stdout}"
