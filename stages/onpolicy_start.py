@@ -1,13 +1,13 @@
-"""DVC stage ``onpolicy_start``: round r0 of the on-policy rounds (README "On-policy
-samples"): the first round's models copied from the paper-recipe ``models/<name>``
+"""DVC stage ``onpolicy_start``: round r0 of the on-policy rounds (docs/pipeline.md "On-policy
+rounds"): the first round's models copied from the paper-recipe ``models/<name>``
 (``onpolicy.first_policies``) into ``--out-models``, and an aggregate without rounds
 (``rounds.json``) at ``--out``, so that every round reads the round before it alike."""
 
 from __future__ import annotations
 
-from nbv.config import ConfigError, load_params
-from nbv.io import atomic_dir
-from nbv.onpolicyfile import OnpolicyError, start_rounds
+from nbv.common.config import ConfigError, load_params
+from nbv.common.io import atomic_dir
+from nbv.learn.onpolicyfile import OnpolicyError, start_rounds
 from stages._common import exit_on, stage_args
 
 

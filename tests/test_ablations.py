@@ -13,20 +13,20 @@ import numpy as np
 import pytest
 import yaml
 
-from nbv.ablations import restrict
-from nbv.samplefile import read_samples
+from nbv.app.ablations import restrict
+from nbv.history.samplefile import read_samples
 
 from . import tiny_project
 from .tiny_project import run
 
-pytestmark = pytest.mark.slow
+pytestmark = pytest.mark.e2e
 
 SAMPLES_READERS = sorted(["dataset", "evaluate", "explore", "samples@morse", "samples@room_000",
                           "train@CNN2D", "train@CNN5D", "onpolicy@r1", "dataset_onpolicy@r1",
                           "train_onpolicy@r1"])
 PARTITION_READERS = sorted(["evaluate", "explore", "train@CNN2D", "train@CNN5D", "onpolicy@r1",
                             "train_onpolicy@r1"])
-# what new samples rerun under the recipe's restriction (nbv.ablations.restrict): every
+# what new samples rerun under the recipe's restriction (nbv.app.ablations.restrict): every
 # stage that reads them, CNN5D only trained, no on-policy round (round r0 copies the
 # retrained CNN5D)
 AFTER_SAMPLES = sorted(["compare", "dataset", "evaluate", "explore", "onpolicy_start",
@@ -41,7 +41,7 @@ CHANGES = {
 }
 # The outputs the defaults' byte identity is checked on: the samples of both rooms and
 # the dataset made from them (a second run in the test, never hashes copied from one
-# machine: renders and so samples differ between CPUs, README "Reproducibility").
+# machine: renders and so samples differ between CPUs, docs/reproducibility.md).
 SAME_BYTES = ["samples@room_000", "samples@morse", "dataset"]
 RAN = re.compile(r"^Running stage '([^']+)'", re.M)
 # Two of the four ablations, one per set of stages (the look-ahead reruns what the field

@@ -6,22 +6,22 @@ import numpy as np
 import pytest
 import trimesh
 
-from nbv.frames import DEPTH_STEP_M, quantise_depth
-from nbv.render import render_views
-from nbv.views import make_view_graph
-from nbv.volume import (
+from nbv.history.reference import integrate_reference
+from nbv.history.volume import (
     FREE,
     HIT_BACKOFF_M,
     OCCUPIED,
     empty_state,
     integrate,
-    integrate_reference,
     make_grid,
     max_ray_length,
     observe_frames,
     ray_ends,
     sphere_free_voxels,
 )
+from nbv.scenes.frames import DEPTH_STEP_M, quantise_depth
+from nbv.scenes.render import render_views
+from nbv.scenes.views import make_view_graph
 
 V = 0.05
 

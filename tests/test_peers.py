@@ -3,11 +3,8 @@
 import numpy as np
 import pytest
 
-from nbv.camera import Camera
-from nbv.render import render_views
-from nbv.scenes import build_scene
-from nbv.views import make_view_graph
-from nbv.volume import (
+from nbv.common.camera import Camera
+from nbv.history.volume import (
     FREE,
     OCCUPIED,
     UNKNOWN,
@@ -17,6 +14,9 @@ from nbv.volume import (
     ray_ends,
     sphere_free_voxels,
 )
+from nbv.scenes.build import build_scene
+from nbv.scenes.render import render_views
+from nbv.scenes.views import make_view_graph
 
 # The peers' room is moved off the voxel lattice: as generated, its floor and the walls
 # through its origin lie on lattice faces, where our traversal's back-off puts each in
@@ -122,6 +122,7 @@ def test_octomap_log_odds_turns_a_few_hits_free(room):
     assert differ.sum() <= 1e-4 * np.count_nonzero(state)
 
 
+@pytest.mark.e2e
 def test_surface_matches_open3d_tsdf_voxel_for_voxel(room):
     """Open3D's TSDF surface (zero crossings, voxelised at 5 cm) and our occupied voxels:
     counts within 10%, IoU >= 0.85, >= 99% of ours within one voxel (26-neighbourhood)

@@ -3,9 +3,8 @@
 import numpy as np
 import pytest
 
-from nbv.render import render_views
-from nbv.views import make_view_graph
-from nbv.volume import (
+from nbv.history.reference import integrate_reference, traverse_reference
+from nbv.history.volume import (
     FREE,
     OCCUPIED,
     UNKNOWN,
@@ -14,12 +13,12 @@ from nbv.volume import (
     dome_surface,
     empty_state,
     integrate,
-    integrate_reference,
     make_grid,
     observe_frames,
     sphere_free_voxels,
-    traverse_reference,
 )
+from nbv.scenes.render import render_views
+from nbv.scenes.views import make_view_graph
 
 from .conftest import box_room
 

@@ -1,4 +1,4 @@
-"""Meshes wound either way (README "Rooms": winding): reversed, mixed, undecidable, and a
+"""Meshes wound either way (docs/scenes.md "Winding"): reversed, mixed, undecidable, and a
 centre inside a closed solid in both windings."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from nbv.scenes import SceneError, build_scene, winding_vote
+from nbv.scenes.build import SceneError, build_scene, winding_vote
 
 from .conftest import assert_mostly_back_faces, box_room, mesh_params
 
