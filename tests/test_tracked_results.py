@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 
 import yaml
@@ -43,3 +44,35 @@ def test_uncached_results_are_not_git_ignored():
     res = subprocess.run(["git", "check-ignore", "--no-index", *paths], cwd=ROOT,
                          capture_output=True, text=True)
     assert res.stdout.strip() == "", f"git ignores results dvc exp show compares:\n{res.stdout}"
+
+
+def _table(text: str, header: str) -> list[list[str]]:
+    """The rows (cells) of the markdown table whose header row starts with ``header``."""
+    lines = text.splitlines()
+    start = next(i for i, ln in enumerate(lines) if ln.startswith(header))
+    rows = []
+    for ln in lines[start + 2:]:
+        if not ln.startswith("|"):
+            break
+        rows.append([c.strip() for c in ln.strip("|").split("|")])
+    return rows
+
+
+def test_readme_results_are_the_tracked_ones():
+    """The README's two result tables give the figures of the tracked metrics files
+    (rerunning the pipeline and committing its eval/ means updating them too)."""
+    readme = (ROOT / "README.md").read_text()
+    cl = json.loads((ROOT / "eval" / "classification" / "metrics.json").read_text())
+    rows = _table(readme, "| model | test F1")
+    assert rows
+    for model, f1, _, acc, _, unseen in rows:
+        assert (f1, acc) == (f"{cl['test'][model]['f1']:.3f}",
+                             f"{cl['test'][model]['accuracy']:.3f}"), model
+        assert unseen == f"{cl['unseen']['models'][model]['f1']:.3f}", model
+    ex = json.loads((ROOT / "eval" / "exploration" / "metrics.json").read_text())["strategies"]
+    rows = _table(readme, "| strategy | final coverage")
+    assert len(rows) == len(ex)
+    for name, final, auc, _ in rows:
+        e = ex[name.split(" ")[0]]
+        assert final == f"{e['final_mean']:.3f} ± {e['final_std']:.3f}", name
+        assert auc == f"{e['auc_mean']:.3f}", name
