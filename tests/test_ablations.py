@@ -1,5 +1,6 @@
-"""The design choices as parameters, end to end on the tiny pipeline (tests/tiny_project.py):
-the defaults give main's bytes, each parameter reruns exactly the stages that read it,
+"""The design choices as parameters, end to end on the tiny pipeline (tests/tiny_project.py,
+built by ``make smoke``'s script, whose guide is checked here too): the defaults give
+the same bytes twice, each parameter reruns exactly the stages that read it,
 the ablation recipe (scripts/ablations.py) runs queued experiments that never render
 again, and ``dvc exp run -S`` is listed by ``dvc exp show`` with its metrics."""
 
@@ -7,6 +8,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import sys
 
 import numpy as np
@@ -16,7 +18,7 @@ import yaml
 from nbv.app.ablations import restrict
 from nbv.history.samplefile import read_samples
 
-from . import tiny_project
+from .conftest import ROOT
 from .tiny_project import run
 
 pytestmark = pytest.mark.e2e
@@ -50,11 +52,36 @@ RECIPE = ["fov-one-step", "partition-halves"]
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
+def smoke(tmp_path_factory):
+    """``make smoke``'s script (scripts/smoke.py): the tiny project made, reproduced at
+    the defaults and committed; (its folder, what the script printed)."""
+    work = tmp_path_factory.mktemp("ablations") / "project"
+    out = run([sys.executable, str(ROOT / "scripts" / "smoke.py"), "--out", str(work)], ROOT)
+    return work, out.stdout
+
+
+@pytest.fixture(scope="module")
+def tiny(smoke):
     """The tiny project, reproduced at the defaults and committed."""
-    work = tiny_project.make(tmp_path_factory.mktemp("ablations") / "project")
-    tiny_project.repro(work)
-    return work
+    return smoke[0]
+
+
+def test_smoke_runs_end_to_end_and_its_guide_holds(smoke):
+    """The outputs ``make smoke`` names exist and the commands it prints work."""
+    work, out = smoke
+    assert "ran end to end in" in out and str(work) in out
+    named = re.findall(r"^  (eval/\S+|data/dataset)", out, re.M)
+    assert len(named) == 4 and all((work / rel).exists() for rel in named), named
+    files = next(iter(json.loads(run(["dvc", "metrics", "show", "--json"], work).stdout).values()))
+    assert {"eval/exploration/metrics.json", "metrics/dataset.json",
+            "metrics/train/CNN5D/metrics.json"} <= set(files["data"])
+    shard = re.search(r"nbv inspect (\S+)", out).group(1)
+    shown = run([sys.executable, "-m", "nbv.app.cli", "inspect", shard], work).stdout
+    assert "samples, split 'train'" in shown
+    run([sys.executable, "-m", "nbv.app.cli", "show-sample", "room_000", "100"], work)
+    assert (work / "plots" / "room_000_sample100.png").is_file()
+    shutil.rmtree(work / "plots")  # the experiments below start from the committed tree
+    assert run(["git", "status", "--porcelain", "--untracked-files=no"], work).stdout == ""
 
 
 def _lock_outs(work) -> dict:
