@@ -38,7 +38,7 @@ RECIPES = [
     "sgd-lr0.005-2ep-cos:lr=0.005,epochs=2,lr_schedule=cosine",
     "adam-lr1e-4-2ep:optimizer=adam,lr=0.0001,epochs=2",
 ]
-"""The recipes of the README's table ("The training recipe, measured")."""
+"""The recipes of the table of docs/pipeline.md "The training recipe, measured"."""
 
 
 def parse_recipe(text: str) -> tuple[str, dict]:

@@ -11,7 +11,7 @@
 # on its outputs only, so processes whose stages share no output run side by side;
 # each takes the lock again (waiting for it: --wait-for-lock) to check what is out of
 # date, to save its outputs to the cache and to write dvc.lock, one at a time. With cluster.scheduler set, all of them send their tasks to the
-# same Dask cluster. README: "Many rooms at once". Exit status 123 if a room failed
+# same Dask cluster. docs/scaling.md "Many rooms at once". Exit status 123 if a room failed
 # (the others still run).
 set -euo pipefail
 

@@ -1,4 +1,4 @@
-"""The bad-input table of the README: each bad input is refused with an error naming the
+"""The bad-input table of docs/bad-input.md: each bad input is refused with an error naming the
 file (or the key); a damaged file is an error, never data.
 
 Damaged files: missing, cut short, one byte flipped in the middle of the stored data,

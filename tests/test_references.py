@@ -18,8 +18,9 @@ TEXTS = sorted([ROOT / "README.md", ROOT / "params.yaml", *(ROOT / "docs").glob(
                 *(ROOT / "scripts").glob("*.py")])
 # nbv.<package>.<module>[.<name>] (or a package or module alone)
 REF = re.compile(r"\bnbv((?:\.[A-Za-z_][A-Za-z0-9_]*)+)")
-# a section cited by title: docs/<page>.md "Title" (or README.md "Title")
-SECTION = re.compile(r'((?:docs/)?[\w-]+\.md) "([^"]+)"')
+# a section cited by title: docs/<page>.md "Title", [page.md](page.md), "Title" or
+# README.md "Title", the title possibly wrapped onto a comment's next line
+SECTION = re.compile(r'((?:docs/)?[\w-]+\.md)(?:\]\([^)]*\))?,?[ \t]+"([^"]+)"')
 
 
 @functools.lru_cache(maxsize=None)
@@ -74,22 +75,37 @@ def test_cited_modules_and_names_exist():
     assert problems == []
 
 
+SECTION_TEXTS = sorted([ROOT / "README.md", ROOT / "params.yaml", ROOT / "dvc.yaml",
+                        ROOT / "Makefile", *(ROOT / "docs").glob("*.md"),
+                        *(ROOT / "scripts").glob("*.sh"),
+                        *(p for p in TEXTS if p.suffix == ".py")])
+
+
+def _headings(page) -> set[str]:
+    return {" ".join(h.lstrip("#").split()) for h in page.read_text().splitlines()
+            if h.startswith("#")}
+
+
 def test_cited_sections_exist():
     """A section a text cites by its title (``docs/parameters.md "Train"``) is a heading
-    of that page: README.md, the docs and the comments of params.yaml."""
-    problems = []
-    for path in [ROOT / "README.md", ROOT / "params.yaml", *sorted((ROOT / "docs").glob("*.md"))]:
-        for page, title in SECTION.findall(path.read_text()):
-            target = ROOT / page if "/" in page else (
-                ROOT / page if page == "README.md" else path.parent / page)
+    of that page, the title whole or its start before a parenthesis: the README, the
+    docs, params.yaml's and dvc.yaml's comments, the code's docstrings and comments."""
+    problems, found = [], 0
+    for path in SECTION_TEXTS:
+        if path.name == "test_references.py":  # its examples are not citations
+            continue
+        text = re.sub(r"\n[ \t]*(?:#+[ \t]*)?", " ", path.read_text())  # unwrap lines
+        for page, title in SECTION.findall(text):
+            title = " ".join(title.split())
+            name = page.removeprefix("docs/")
+            target = ROOT / "README.md" if page == "README.md" else ROOT / "docs" / name
             if not target.is_file():
-                problems.append(f"{path.name}: {page} does not exist")
+                problems.append(f"{path.relative_to(ROOT)}: {page} does not exist")
                 continue
-            headings = [h.lstrip("#").strip() for h in target.read_text().splitlines()
-                        if h.startswith("#")]
-            if not any(title == h or h.startswith(title) for h in headings):
-                problems.append(f'{path.name}: {page} has no section "{title}"')
-    assert problems == []
+            found += 1
+            if not any(h == title or h.startswith(title + " (") for h in _headings(target)):
+                problems.append(f'{path.relative_to(ROOT)}: {page} has no section "{title}"')
+    assert found > 20 and problems == []
 
 
 @pytest.mark.parametrize("doc", [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))],
@@ -102,3 +118,11 @@ def test_relative_links_resolve(doc):
         if not (doc.parent / target).exists():
             missing.append(target)
     assert missing == []
+
+
+def test_readme_is_a_first_document():
+    """The README stays a user's first document (at most 250 lines: the rest lives in
+    docs/), and no user document narrates the project's issues."""
+    assert len((ROOT / "README.md").read_text().splitlines()) <= 250
+    for doc in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
+        assert not re.search(r"\bissue #?\d+", doc.read_text(), re.I), doc.name

@@ -1,4 +1,4 @@
-"""Phase 4, exploration and on-policy rounds: the exploration room, the strategies, the
+"""The exploration and on-policy rounds phase: the exploration room, the strategies, the
 simulator, its statistics and report, the on-policy rounds, classification beside
 exploration.
 """

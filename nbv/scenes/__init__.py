@@ -1,3 +1,3 @@
-"""Phase 1, scenes and rendering: procedural rooms, meshes and houses as scene folders,
+"""The scenes and rendering phase: procedural rooms, meshes and houses as scene folders,
 the view sphere and its moves, depth rendering and the render file.
 """
