@@ -2,6 +2,8 @@
 # make repro : set up .venv and run the pipeline (dvc repro) on the built-in rooms
 # make test  : set up .venv and run the whole test suite (the end-to-end tier included)
 # make test-fast : every test but the end-to-end tier (marked e2e), for the edit-test loop
+# make bench-quick : the speed regression guard: per-stage ratios against references
+#              measured in the same run (about 15 s)
 # make ablations [JOBS=N] : queue the paper's design ablations as DVC experiments on the
 #              reproduced default run, run them N at a time, write eval/ablations/
 # make large : the larger configuration (20 more training rooms, CNN2D and CNN5D trained
@@ -16,7 +18,7 @@ STAMP  := $(VENV)/.installed
 export NUMBA_THREADING_LAYER := omp
 export PATH := $(CURDIR)/$(BIN):$(PATH)
 
-.PHONY: repro smoke test test-fast lint venv system-deps bench ablations large large-onpolicy clean-venv
+.PHONY: repro smoke test test-fast lint venv system-deps bench bench-quick ablations large large-onpolicy clean-venv
 
 repro: venv
 	dvc repro
@@ -45,6 +47,9 @@ large-onpolicy: venv
 
 lint: venv
 	$(BIN)/ruff check --no-cache .
+
+bench-quick: venv
+	$(BIN)/python bench/quick.py
 
 bench: venv
 	$(BIN)/python bench/render.py
