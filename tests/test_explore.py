@@ -684,7 +684,7 @@ def test_stage_end_to_end(tmp_path, params, small_camera):
                room_volume(frames, scene.bounds_m, params.base, params.samples))
     # the stage checks the room's samples file's design settings (no sample is read)
     write_samples(tmp_path / "samples" / room / SAMPLES_FILE,
-                  {k: np.zeros((0, *shape), dtype) for k, (dtype, shape) in
+                  {k: np.zeros((0, *f.shape), f.dtype) for k, f in
                    schema(design.data_settings(params.samples)).items()},
                   {"room": room, "n_views": g.n_views})
     raw = yaml.safe_load((Path(__file__).resolve().parents[1] / "params.yaml").read_text())

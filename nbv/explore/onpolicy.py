@@ -188,9 +188,9 @@ def collect_room(room: ExploreRoom, policies: list[Strategy], names: list[str], 
     settings = {"map_fov_deg": (room.geometry.fov_h_deg, room.geometry.fov_v_deg),
                 "map_step_deg": room.geometry.step_deg, "input_size": room.input_size,
                 "lookahead": int(lookahead)}
-    for k, (dtype, shape) in onpolicy_schema(settings, n_views).items():
+    for k, fld in onpolicy_schema(settings, n_views).items():
         if k in ONPOLICY_KEYS:
-            arrays[k] = np.asarray(rows[k], dtype=dtype).reshape((-1,) + shape)
+            arrays[k] = np.asarray(rows[k], dtype=fld.dtype).reshape((-1,) + fld.shape)
     arrays.update(depth=room.depth_input, scaled_depth=room.scaled_depth_input)
     per_policy = {}
     for pi, name in enumerate(names):

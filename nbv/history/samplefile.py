@@ -51,6 +51,7 @@ naming the file, never data.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import h5py
@@ -58,7 +59,7 @@ import numpy as np
 
 from nbv import __version__
 from nbv.common import design
-from nbv.common.h5 import atomic_h5, read_guard, row_filters
+from nbv.common.h5 import Field, atomic_h5, read_guard, row_filters
 from nbv.history.utility import INPUT_SIZE, MAP_H, MAP_W, MapGeometry, utility_inputs
 
 SAMPLES_SCHEMA = "nbv-samples/2"
@@ -69,33 +70,41 @@ DERIVED_KEYS = ("utility",)  # computed from utility_map on reading, never store
 GZIP_LEVEL = 4
 MAX_HISTORY = 10
 
-SAMPLE_KEYS = {  # key: (dtype, per-sample shape or None for per-view arrays)
-    "view": (np.int16, ()),
-    "level": (np.float32, ()),
-    "level_index": (np.int8, ()),
-    "combination": (np.int16, ()),
-    "history": (np.int16, (MAX_HISTORY,)),
-    "gains": (np.int32, (4,)),
-    "label": (np.int8, ()),
-    "n_tied": (np.int8, ()),
-    "all_zero": (np.bool_, ()),
-    "utility_map": (np.uint8, (MAP_H, MAP_W)),
-    "utility": (np.float32, (INPUT_SIZE, INPUT_SIZE)),
+S = (INPUT_SIZE, INPUT_SIZE)
+SAMPLE_KEYS = {  # per sample (the shapes of the default design settings: ``schema``)
+    "view": Field((), np.int16, "view", "the current view"),
+    "level": Field((), np.float32, "1", "reconstruction level: share of the view's neighbours "
+                   "in its history"),
+    "level_index": Field((), np.int8, "index", "index of the level in samples.levels"),
+    "combination": Field((), np.int16, "index", "which neighbour combination of the level"),
+    "history": Field((MAX_HISTORY,), np.int16, "view", "the history's other views, -1 padded"),
+    "gains": Field((4,), np.int32, "voxels", "look-ahead gain of each direction, -1 where "
+                   "the move does not exist"),
+    "label": Field((), np.int8, "class", "OracleDepthK label: 0 up, 1 down, 2 left, 3 right"),
+    "n_tied": Field((), np.int8, "count", "directions tied at the best gain"),
+    "all_zero": Field((), np.bool_, "flag", "every gain is zero"),
+    "utility_map": Field((MAP_H, MAP_W), np.uint8, "1", "binary utility map, 1 = unexplored "
+                         "(stored packed: ``PACKED_KEY``)"),
+    "utility": Field(S, np.float32, "1", "the utility map resized to the input size "
+                     "(INTER_AREA), derived on reading"),
 }
-VIEW_KEYS = {"depth": (np.float32, (INPUT_SIZE, INPUT_SIZE)),
-             "scaled_depth": (np.float32, (INPUT_SIZE, INPUT_SIZE))}
+VIEW_KEYS = {  # per view
+    "depth": Field(S, np.float32, "m", "the view's z-depth resized to the input size"),
+    "scaled_depth": Field(S, np.float32, "m", "the depth resized into the utility input's "
+                          "box its frustum covers"),
+}
 INPUT_KEYS = ("utility", "depth", "scaled_depth")
 """The S x S arrays (``samples.input_size``); ``utility_map`` follows the map geometry."""
 
 
-def schema(settings) -> dict[str, tuple[type, tuple[int, ...]]]:
-    """Every key of the schema (``SAMPLE_KEYS`` then ``VIEW_KEYS``): (dtype, per-row
-    shape) for the data settings ``settings`` (``nbv.common.design``)."""
+def schema(settings) -> dict[str, Field]:
+    """Every field of the schema (``SAMPLE_KEYS`` then ``VIEW_KEYS``) with its per-row
+    shape for the data settings ``settings`` (``nbv.common.design``)."""
     size = int(settings["input_size"])
     shape = MapGeometry.of(settings["map_fov_deg"], settings["map_step_deg"]).shape
     out = {**SAMPLE_KEYS, **VIEW_KEYS}
-    out.update({k: (out[k][0], (size, size)) for k in INPUT_KEYS})
-    out["utility_map"] = (out["utility_map"][0], shape)
+    out.update({k: dataclasses.replace(out[k], shape=(size, size)) for k in INPUT_KEYS})
+    out["utility_map"] = dataclasses.replace(out["utility_map"], shape=shape)
     return out
 
 
@@ -108,11 +117,11 @@ def write_samples(path: str | Path, arrays: dict[str, np.ndarray], attrs: dict) 
     the shapes of the design settings ``attrs`` records (``nbv.common.design.recorded``)."""
     n = len(arrays["view"])
     with atomic_h5(path) as f:
-        for key, (dtype, shape) in schema(design.of(attrs)).items():
+        for key, fld in schema(design.of(attrs)).items():
             if key in DERIVED_KEYS:
                 continue
             a = np.asarray(arrays[key])
-            assert a.dtype == dtype and a.shape[1:] == shape, (key, a.dtype, a.shape)
+            assert a.dtype == fld.dtype and a.shape[1:] == fld.shape, (key, a.dtype, a.shape)
             if key in SAMPLE_KEYS:
                 assert len(a) == n, (key, a.shape, n)
             if key == "utility_map":
@@ -159,7 +168,7 @@ def _rows(f: h5py.File, keys, rows: slice) -> dict[str, np.ndarray]:
         if k == "utility_map" or (k in DERIVED_KEYS and k not in f):
             if "utility_map" not in out:
                 if PACKED_KEY in f:
-                    width = schema(design.of(dict(f.attrs)))["utility_map"][1][1]
+                    width = schema(design.of(dict(f.attrs)))["utility_map"].shape[1]
                     out["utility_map"] = np.unpackbits(f[PACKED_KEY][rows], axis=-1,
                                                        count=width)
                 else:

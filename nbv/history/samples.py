@@ -185,7 +185,8 @@ def process_views(ctx: RoomContext, views) -> dict[str, np.ndarray]:
             rows["utility_map"].append(umap)
     keys = schema({"map_fov_deg": (ctx.geometry.fov_h_deg, ctx.geometry.fov_v_deg),
                    "map_step_deg": ctx.geometry.step_deg, "input_size": ctx.input_size})
-    return {k: np.asarray(rows[k], dtype=keys[k][0]).reshape((-1,) + keys[k][1]) for k in rows}
+    return {k: np.asarray(rows[k], dtype=keys[k].dtype).reshape((-1,) + keys[k].shape)
+            for k in rows}
 
 
 def concat(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:

@@ -41,6 +41,7 @@ Every dataset is Fletcher-32 checksummed, as in the samples file.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 from pathlib import Path
@@ -50,7 +51,7 @@ import numpy as np
 
 from nbv import __version__
 from nbv.common import design
-from nbv.common.h5 import atomic_h5, read_guard, row_filters
+from nbv.common.h5 import Field, atomic_h5, read_guard, row_filters
 from nbv.common.io import read_json, write_json
 from nbv.common.names import MODELS
 from nbv.history.samplefile import SAMPLE_KEYS, VIEW_KEYS, SamplesError, schema
@@ -61,14 +62,14 @@ ROUNDS_FILE = "rounds.json"
 GZIP_LEVEL = 1  # the images and maps: the states of a run repeat, level 1 suffices
 
 _SHARED = ("gains", "label", "n_tied", "all_zero", "utility_map", "utility")
-ONPOLICY_KEYS = {  # key: (dtype, per-sample shape; None = ceil(n_views / 8) bytes)
-    "view": (np.int16, ()),
-    "visited": (np.uint8, None),
-    "n_visited": (np.int16, ()),
-    "policy": (np.int8, ()),
-    "start": (np.int16, ()),
-    "step": (np.int16, ()),
-    "action": (np.int8, ()),
+ONPOLICY_KEYS = {  # per state (``visited``: ceil(n_views / 8) bytes, ``onpolicy_schema``)
+    "view": Field((), np.int16, "view", "the view the state decides at"),
+    "visited": Field((0,), np.uint8, "bits", "the run's visited views, bit v of byte v // 8"),
+    "n_visited": Field((), np.int16, "count", "views visited"),
+    "policy": Field((), np.int8, "index", "the policy of the run (an index of ``policies``)"),
+    "start": Field((), np.int16, "view", "the run's start view"),
+    "step": Field((), np.int16, "step", "the step of the run the state is at"),
+    "action": Field((), np.int8, "class", "the move the policy took"),
     **{k: SAMPLE_KEYS[k] for k in _SHARED},
 }
 JSON_ATTRS = ("policies",)
@@ -96,14 +97,14 @@ def unpack_views(mask: np.ndarray, n_views: int) -> np.ndarray:
     return np.flatnonzero(bits).astype(np.int64)
 
 
-def onpolicy_schema(settings, n_views: int) -> dict[str, tuple[type, tuple[int, ...]]]:
-    """(dtype, per-row shape) of every array of an on-policy file (``ONPOLICY_KEYS``,
-    then ``VIEW_KEYS``) of ``n_views`` views and the design settings ``settings``
-    (``nbv.common.design``: the utility map's and inputs' shapes follow them, as in a samples
-    file)."""
+def onpolicy_schema(settings, n_views: int) -> dict[str, Field]:
+    """Every field of an on-policy file (``ONPOLICY_KEYS``, then ``VIEW_KEYS``) with its
+    per-row shape for ``n_views`` views and the design settings ``settings``
+    (``nbv.common.design``: the utility map's and inputs' shapes follow them, as in a
+    samples file)."""
     sample = schema(settings)
-    out = {k: (dtype, (mask_bytes(n_views),) if shape is None else sample.get(k, (dtype, shape))[1])
-           for k, (dtype, shape) in ONPOLICY_KEYS.items()}
+    out = {k: sample.get(k, fld) for k, fld in ONPOLICY_KEYS.items()}
+    out["visited"] = dataclasses.replace(out["visited"], shape=(mask_bytes(n_views),))
     out.update({k: sample[k] for k in VIEW_KEYS})
     return out
 
@@ -116,8 +117,8 @@ def write_onpolicy(path: str | Path, arrays: dict[str, np.ndarray], attrs: dict)
     with atomic_h5(path) as f:
         for key in [*ONPOLICY_KEYS, *VIEW_KEYS]:
             a = np.asarray(arrays[key])
-            dtype, shape = want[key]
-            assert a.dtype == dtype and a.shape[1:] == shape, (key, a.dtype, a.shape)
+            assert a.dtype == want[key].dtype and a.shape[1:] == want[key].shape, (
+                key, a.dtype, a.shape)
             assert len(a) == (n if key in ONPOLICY_KEYS else n_views), (key, a.shape)
             f.create_dataset(key, data=a, **row_filters(a, GZIP_LEVEL, shuffle_bytes=True))
         f.attrs.update({"schema": ONPOLICY_SCHEMA, "code_version": __version__,
