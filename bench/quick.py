@@ -27,7 +27,6 @@ import argparse
 import dataclasses
 import json
 import os
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -39,6 +38,7 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 import torch.nn.functional as F  # noqa: E402
+from train import latency_ms  # noqa: E402  (bench/, the script's folder)
 
 from nbv.common.camera import Camera  # noqa: E402
 from nbv.common.config import load_params  # noqa: E402
@@ -146,6 +146,8 @@ def conv_reference(batch: int, backward: bool) -> float:
 
 
 def train_ratio(steps: int, batch: int = 32) -> tuple[float, float]:
+    """(CNN5D's training speed over the fixed convolution's, its samples per second), by
+    the fastest of ``steps`` training steps (``bench/train.py`` averages them instead)."""
     torch.manual_seed(0)
     net = make_model("CNN5D").to(memory_format=torch.channels_last).train()
     opt = torch.optim.SGD(net.parameters(), lr=1e-3, momentum=0.9)
@@ -164,19 +166,14 @@ def train_ratio(steps: int, batch: int = 32) -> tuple[float, float]:
 
 
 def decision_ratio(runs: int = 200) -> tuple[float, float]:
+    """(CNN5D's single-sample inference speed over the convolution's, its ms)."""
     torch.manual_seed(0)
     net = for_inference(make_model("CNN5D").eval())
     x = torch.rand(1, n_channels("CNN5D"), 64, 64).contiguous(memory_format=torch.channels_last)
+    ms = latency_ms(net, x, runs)
     with torch.inference_mode():
-        net(x)
-        times = []
-        for _ in range(runs):
-            t0 = time.perf_counter()
-            net(x)
-            times.append(time.perf_counter() - t0)
-        t = statistics.median(times)
         ref = conv_reference(1, False)
-    return ref / t, 1e3 * t
+    return 1e3 * ref / ms, ms
 
 
 def main(argv=None) -> None:
