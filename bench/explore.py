@@ -43,7 +43,6 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from nbv.common.camera import Camera  # noqa: E402
 from nbv.common.config import load_params  # noqa: E402
 from nbv.common.names import CNN_MODELS, MODEL_INPUTS  # noqa: E402
 from nbv.explore.room import load_room, make_room  # noqa: E402
@@ -65,10 +64,7 @@ def fixture_room(name: str, params, full: bool = False):
     from nbv.scenes.views import make_view_graph
 
     base = params.base
-    s = 1 if full else 1 / 8
-    c = base.camera
-    cam = Camera(width=round(c.width * s), height=round(c.height * s), fx=c.fx * s, fy=c.fy * s,
-                 cx=c.cx * s, cy=c.cy * s)
+    cam = base.camera.scaled(1 if full else 1 / 8)
     scene = build_scene(name, params, ROOT)
     g = make_view_graph(scene.centre_m, base.sphere.radius_m, base.sphere.neighbour_radius_m,
                         base.sphere.subdivisions)

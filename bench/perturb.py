@@ -37,7 +37,6 @@ sys.path.insert(0, str(ROOT))
 import h5py  # noqa: E402
 import numpy as np  # noqa: E402
 
-from nbv.common.camera import Camera  # noqa: E402
 from nbv.common.config import load_params  # noqa: E402
 from nbv.history.room_volume import room_volume  # noqa: E402
 from nbv.history.samples import build_room_samples  # noqa: E402
@@ -107,9 +106,7 @@ def main() -> None:
     args = p.parse_args()
     params = load_params(args.params)
     base, cfg = params.base, params.samples
-    c = base.camera
-    camera = Camera(round(c.width * args.scale), round(c.height * args.scale),
-                    c.fx * args.scale, c.fy * args.scale, c.cx * args.scale, c.cy * args.scale)
+    camera = base.camera.scaled(args.scale)
     sphere = dataclasses.replace(base.sphere, subdivisions=args.subdivisions,
                                  neighbour_radius_m=args.neighbour_radius)
     base = dataclasses.replace(base, camera=camera, sphere=sphere)

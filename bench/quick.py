@@ -40,7 +40,6 @@ import torch  # noqa: E402
 import torch.nn.functional as F  # noqa: E402
 from train import latency_ms  # noqa: E402  (bench/, the script's folder)
 
-from nbv.common.camera import Camera  # noqa: E402
 from nbv.common.config import load_params  # noqa: E402
 from nbv.history.reference import reference_sample  # noqa: E402
 from nbv.history.room_volume import room_volume  # noqa: E402
@@ -68,8 +67,7 @@ def best_of(fn, runs: int) -> float:
 def tiny_room(params):
     """(base params, samples params, scene, view graph) of room_000 at 80 x 60, 42 views."""
     base = params.base
-    c, s = base.camera, 1 / 8
-    camera = Camera(80, 60, c.fx * s, c.fy * s, c.cx * s, c.cy * s)
+    camera = base.camera.scaled(1 / 8)  # 80 x 60
     sphere = dataclasses.replace(base.sphere, subdivisions=1, neighbour_radius_m=0.15)
     base = dataclasses.replace(base, camera=camera, sphere=sphere)
     scene = build_scene("room_000", params, ROOT)

@@ -17,7 +17,6 @@ import dataclasses
 import numpy as np
 import pytest
 
-from nbv.common.camera import Camera
 from nbv.history.room_volume import room_volume
 from nbv.history.samples import build_room_samples
 from nbv.scenes.build import build_scene
@@ -36,8 +35,7 @@ def room(request, params):
     """(room, base params at 80 x 60 pixels and 42 views, samples params, scene, graph,
     {backend: depth as the render file stores it})."""
     base = params.base
-    c, s = base.camera, 1 / 8
-    camera = Camera(80, 60, c.fx * s, c.fy * s, c.cx * s, c.cy * s)
+    camera = base.camera.scaled(1 / 8)  # 80 x 60
     sphere = dataclasses.replace(base.sphere, subdivisions=1, neighbour_radius_m=0.15)
     base = dataclasses.replace(base, camera=camera, sphere=sphere)
     scene = build_scene(request.param, params, ROOT)
@@ -73,9 +71,10 @@ def test_labels_hold_when_the_depth_moves_by_a_step(room):
     depth = room[5]["open3d"]
     rng = np.random.default_rng(0)
     step = np.where(rng.random(depth.shape) < 0.5, 1.0, -1.0) * DEPTH_STEP_M
-    moved = np.where((depth > 0) & (rng.random(depth.shape) < MOVED_SHARE), depth + step, depth)
-    assert (quantise_depth(moved.astype(np.float32)) != depth).mean() > 0.9 * MOVED_SHARE * (
-        depth > 0).mean()  # the perturbation is there, after the file's rounding
+    moved = quantise_depth(np.where((depth > 0) & (rng.random(depth.shape) < MOVED_SHARE),
+                                    depth + step, depth).astype(np.float32))
+    # the perturbation is there, after the file's rounding
+    assert (moved != depth).mean() > 0.9 * MOVED_SHARE * (depth > 0).mean()
     reference = _labels(room, depth)
-    for other in (room[5]["pyrender"], quantise_depth(moved.astype(np.float32))):
+    for other in (room[5]["pyrender"], moved):
         assert (_labels(room, other) == reference).mean() >= LABELS_EQUAL_AT_LEAST

@@ -24,6 +24,11 @@ class Camera:
         """(3, 3) float64 intrinsic matrix."""
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
+    def scaled(self, s: float) -> "Camera":
+        """The same field of view at ``s`` times the pixels (sizes rounded)."""
+        return Camera(round(self.width * s), round(self.height * s), self.fx * s, self.fy * s,
+                      self.cx * s, self.cy * s)
+
     def pixel_rays(self, stride: int = 1) -> np.ndarray:
         """(H', W', 3) float64 camera-frame ray directions with z = 1 (so a ray's
         parameter is z-depth) through the centres of the pixels at rows and columns
