@@ -11,15 +11,20 @@
 #              until the validation loss stops improving) as one DVC experiment
 # make large-onpolicy : the same with one on-policy round (CNN5D@r1; docs/results-large.md);
 #              after make large only the round and what follows run
+# make benchmark [SEEDS="0 1 2"] : the benchmark that can tell (docs/results-benchmark.md):
+#              training, validation and test rooms of three kinds, three DAgger rounds with
+#              value targets, ours chosen on validation; one DVC experiment per seed, results
+#              in eval/benchmark/ (about 2 h a seed on a 2-core machine)
 PYTHON ?= python3
 JOBS   ?= 1
+SEEDS  ?= 0
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 export NUMBA_THREADING_LAYER := omp
 export PATH := $(CURDIR)/$(BIN):$(PATH)
 
-.PHONY: repro smoke test test-fast lint venv system-deps bench bench-quick ablations large large-onpolicy clean-venv
+.PHONY: repro smoke test test-fast lint venv system-deps bench bench-quick ablations large large-onpolicy benchmark clean-venv
 
 repro: venv
 	$(BIN)/python scripts/timed_repro.py
@@ -45,6 +50,9 @@ LARGE_ONPOLICY_ROOMS := room_000 room_001 room_002 room_100 room_101 room_107 ro
 large-onpolicy: venv
 	$(BIN)/python scripts/large.py --name large-op --out eval/large_onpolicy \
 	  --onpolicy $(LARGE_ONPOLICY_ROOMS)
+
+benchmark: venv
+	$(BIN)/python scripts/benchmark.py --seeds $(SEEDS)
 
 lint: venv
 	$(BIN)/ruff check --no-cache .

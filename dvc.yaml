@@ -80,6 +80,37 @@ stages:
       outs:
         - data/houses/${key}
 
+  houses_procedural:
+    foreach: ${scenes.procedural_houses}
+    do:
+      cmd: python -m stages.houses_procedural --house ${key} --out data/houses/${key}
+      deps:
+        - stages/_common.py
+        - stages/houses.py
+        - stages/houses_procedural.py
+        - nbv/app/viz.py
+        - nbv/common/camera.py
+        - nbv/common/config_data.py
+        - nbv/common/io.py
+        - nbv/common/names.py
+        - nbv/common/runner.py
+        - nbv/scenes/build.py
+        - nbv/scenes/houses.py
+        - nbv/scenes/procedural.py
+        - nbv/scenes/procedural_houses.py
+        - nbv/scenes/render.py
+        - nbv/scenes/scenefile.py
+      params:
+        - base.seed
+        - base.sphere
+        - base.depth_min_m
+        - base.depth_max_m
+        - samples.free_margin_m
+        - scenes.house_generator
+        - scenes.procedural_houses.${key}
+      outs:
+        - data/houses/${key}
+
   scenes_house:
     foreach: ${scenes.house_rooms}
     do:
@@ -230,6 +261,7 @@ stages:
         - nbv/learn/resnet.py
         - nbv/learn/shards.py
         - nbv/learn/train.py
+        - nbv/scenes/views.py
       params:
         - base.seed
         - base.depth_max_m
@@ -252,6 +284,7 @@ stages:
         - train.patience
         - train.select
         - train.optimizer
+        - train.value_horizon
         - samples.map_fov_deg
         - samples.map_step_deg
         - samples.lookahead
@@ -319,6 +352,7 @@ stages:
         - nbv/explore/room.py
         - nbv/explore/simulate.py
         - nbv/explore/strategies.py
+        - nbv/explore/values.py
         - nbv/history/oracle.py
         - nbv/history/room_volume.py
         - nbv/history/samplefile.py
@@ -361,6 +395,9 @@ stages:
         - onpolicy.steps
         - onpolicy.revisits
         - onpolicy.jobs
+        - onpolicy.beta
+        - train.seed
+        - train.value_horizon
       outs:
         - data/onpolicy/${key}
 
@@ -386,9 +423,11 @@ stages:
         - nbv/history/utility.py
         - nbv/history/volume.py
         - nbv/learn/dataset.py
+        - nbv/learn/inputs.py
         - nbv/learn/mix.py
         - nbv/learn/onpolicyfile.py
         - nbv/learn/shards.py
+        - nbv/scenes/views.py
       params:
         - base.seed
         - base.depth_max_m
@@ -400,6 +439,8 @@ stages:
         - explore.rooms
         - evaluate.unseen_rooms
         - onpolicy.share
+        - onpolicy.aggregate
+        - train.target
       outs:
         - data/dataset_onpolicy/${key}
       metrics:
@@ -428,13 +469,17 @@ stages:
         - nbv/history/utility.py
         - nbv/history/volume.py
         - nbv/learn/checkpoint.py
+        - nbv/learn/dataset.py
         - nbv/learn/inputs.py
         - nbv/learn/kernels.py
+        - nbv/learn/mix.py
         - nbv/learn/nets.py
+        - nbv/learn/onpolicyfile.py
         - nbv/learn/predict.py
         - nbv/learn/resnet.py
         - nbv/learn/shards.py
         - nbv/learn/train.py
+        - nbv/scenes/views.py
       params:
         - base.seed
         - base.depth_max_m
@@ -457,11 +502,14 @@ stages:
         - train.patience
         - train.select
         - train.optimizer
+        - train.value_horizon
         - samples.map_fov_deg
         - samples.map_step_deg
         - samples.lookahead
         - samples.input_size
         - onpolicy.model
+        - onpolicy.share
+        - onpolicy.aggregate
       outs:
         - models_onpolicy/${key}
         - metrics/train_onpolicy/${key}/history.csv:
@@ -500,6 +548,7 @@ stages:
       - nbv/learn/predict.py
       - nbv/learn/resnet.py
       - nbv/learn/shards.py
+      - nbv/scenes/views.py
     params:
       - base.seed
       - base.depth_max_m
@@ -576,6 +625,7 @@ stages:
       - train.mlp_weights_path
       - train.partition
       - explore
+      - scenes                # the rooms' kinds (Scenes.room_kind)
     outs:
       - eval/exploration/coverage.csv
       - eval/exploration/decisions.csv
@@ -587,6 +637,10 @@ stages:
           cache: false
       - eval/exploration/findings.md:
           cache: false
+      - eval/exploration/paired.json:
+          cache: false
+      - eval/exploration/validation/table.md:   # always written (a note without
+          cache: false                          # explore.validation_rooms)
     plots:
       - eval/exploration/curves.csv:
           cache: false
@@ -604,6 +658,8 @@ stages:
           cache: false
     metrics:
       - eval/exploration/metrics.json:
+          cache: false
+      - eval/exploration/validation/metrics.json:
           cache: false
 
   compare:

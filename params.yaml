@@ -48,6 +48,21 @@ scenes:
   house_rooms: {}            # the houses' rooms, <house>_<k>: {house, centre: k}, e.g.
                              # apt_0: {house: apt, centre: 0}; list them in rooms too
                              # (nbv houses <house> prints both)
+  house_generator:           # generator settings shared by the procedural houses
+    rooms: [2, 6]            # rooms per house, all storeys together (inclusive, within 2..6)
+    side_m: [3.5, 6.0]       # a room's sides, metres (the last room of a short row spans two)
+    height_m: [2.4, 3.0]     # floor to ceiling of a storey, metres (within 2.2..6)
+    corridor_m: [1.2, 1.6]   # width of the corridor between two rows of rooms, metres
+    two_storey_prob: 0.4     # two storeys joined by a stair (a house with storeys: auto)
+    open_plan_prob: 0.25     # a wall between neighbouring rooms is a wide opening
+    n_furniture: [3, 6]      # pieces per room (inclusive)
+    wall_thickness_m: 0.1    # walls, floors and ceilings
+    clearance_m: 0.6         # free space around each room's middle
+  procedural_houses: {}      # seeded procedural houses, built like houses (docs/scenes.md
+                             # "Procedural houses"): name: {seed, storeys: auto | 1 | 2,
+                             # rooms: null (drawn) | 2..6, count (at most), min_separation_m};
+                             # e.g. villa: {seed: 0, storeys: 2}; its rooms are house_rooms
+                             # villa_0, villa_1, ... (nbv houses villa prints them)
 
 render:
   backend: auto              # auto: pyrender (OpenGL; OSMesa on the CPU) up to 200,000
@@ -114,6 +129,8 @@ train:
   mlp_input_size: 64         # side each channel is resized to before ResNet-101 (64 = as the paper)
   target: hard               # hard: the OracleDepth2 label (the paper) | soft: a distribution
                              # from the four gains, softmax(gain / (soft_temperature * best gain))
+                             # | value: the same of the moves' values (value_horizon) where a
+                             # sample has them (on-policy states), the label elsewhere
   soft_temperature: 0.25     # soft target only: small = close to the label, large = uniform
   partition: triangles       # direction masks of CNN4D/CNN5D/MLP4D/MLP5D inputs and BaseGain:
                              # triangles (the paper's) | halves (overlapping, as BaseGainRec)
@@ -124,6 +141,8 @@ train:
   patience: null             # stop after this many epochs without a lower validation loss
   select: val_acc            # the epoch kept: val_acc (the paper) | val_loss
   optimizer: sgd             # sgd (the paper: lr, momentum) | adam (lr; momentum unused)
+  value_horizon: 0           # H: the on-policy rounds value each move by the coverage an
+                             # expert rollout gains over H moves after it; 0 = no values
 
 evaluate:
   batch_size: 256
@@ -152,8 +171,15 @@ explore:                     # the exploration benchmark (docs/exploration.md)
   jobs: auto                 # worker processes over (room, start) runs: auto = one per core |
                              # 1 = in-process (same runs; decision times comparable at 1)
   revisits: allow            # allow (the paper's protocol) | avoid: prefer moves to unvisited views
-  ours: null                 # quality metrics: our model vs CNN5D; null = the best on-policy
-                             # model (<model>@<round>) that ran, else the best learned but CNN5D
+  ours: null                 # quality metrics: our model vs CNN5D; null = with validation_rooms
+                             # the learned model but CNN5D of best mean AUC on them; without,
+                             # the best on-policy model (<model>@<round>) that ran on the test
+                             # rooms, else the best learned but CNN5D
+  validation_rooms: []       # also explored (same starts, steps, revisits), reported apart in
+                             # eval/exploration/validation/; ours is chosen on them; never a
+                             # test room (rooms), training room or on-policy room
+  room_kinds: {}             # {room: kind} overrides of scenes' kinds (procedural, mesh,
+                             # procedural_house, mesh_house); figures per kind and pooled
 
 onpolicy:                    # training states from the policies' own runs (DAgger;
                              # docs/pipeline.md "On-policy rounds")
@@ -164,9 +190,16 @@ onpolicy:                    # training states from the policies' own runs (DAgg
   first_policies: [OracleDepth2, CNN5D]  # round 1: the expert's runs and the paper-recipe CNN5D's
   model: CNN5D               # trained on each round's mix -> models_onpolicy/<round>/CNN5D,
                              # the policy of the next round
-  starts: 8                  # seeded start views per room and round (any view of the sphere)
+  starts: 8                  # seeded start views per room and round (any view of the sphere;
+                             # train.seed > 0 draws other ones)
   steps: 150                 # moves per run (as explore.steps); each decision's state is a sample
   share: 0.5                 # on-policy share of every class in every split of the mixed dataset
+  aggregate: balanced        # balanced: every class as many samples as the rarest allows,
+                             # share of them on-policy | all: DAgger's aggregate, every sample
+                             # of the rounds so far kept, share a sampling weight and
+                             # train.max_train_samples the draws of an epoch (docs/pipeline.md)
+  beta: 0.0                  # rounds after the first: the expert decides a step with
+                             # probability beta ** (r - 1), the learner otherwise; 0 = learner
   revisits: allow            # the runs' revisit rule (as explore.revisits, set apart from it)
   jobs: auto                 # worker processes over a room's start views: auto = one per
                              # core | 1 = in-process (same samples)

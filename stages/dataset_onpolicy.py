@@ -32,7 +32,10 @@ def main(argv=None) -> None:
             manifest = build_mixed_dataset(args.samples, args.onpolicy, tmp, cfg,
                                            params.onpolicy.share, base.seed, base.depth_max_m,
                                            exclude_rooms=held_out, progress=True,
-                                           expect=design.data_settings(params.samples))
+                                           expect=design.data_settings(params.samples),
+                                           aggregate=params.onpolicy.aggregate,
+                                           all_zero=("by_value" if params.train.target == "value"
+                                                     else "drop"))
     write_json(args.manifest, manifest)
     for s in SPLITS:
         c = manifest["onpolicy"]["counts"][s]

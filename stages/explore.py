@@ -1,8 +1,11 @@
 """DVC stage ``explore``: every strategy of ``explore.strategies`` from every start view
-of every held-out room (``explore.rooms``), under the revisit rule ``explore.revisits``
--> coverage.csv, decisions.csv, curves.csv (+ its Vega-Lite template), coverage.png,
+of every held-out test room (``explore.rooms``) and validation room
+(``explore.validation_rooms``), under the revisit rule ``explore.revisits`` ->
+coverage.csv, decisions.csv, curves.csv (+ its Vega-Lite template), coverage.png,
 final.png, timing.md/json, trajectories.png, findings.md and metrics.json (with its
-``quality`` section) in the output folder (docs/exploration.md)."""
+``quality`` section and the figures per room kind) of the test rooms, and validation/
+(metrics.json, table.md: the validation rooms' runs, on which ours is chosen) in the
+output folder (docs/exploration.md)."""
 
 from __future__ import annotations
 
@@ -52,14 +55,15 @@ def main(argv=None) -> None:
             print(f"{name}: skipped ({why})")
         if not strategies:
             raise ExploreError("explore.strategies: every strategy was skipped")
-        episodes, traj = [], None
-        for i, name in enumerate(cfg.rooms):
+        kinds = {r: cfg.room_kind(r, params.scenes) for r in (*cfg.rooms, *cfg.validation_rooms)}
+        episodes, validation, traj = [], [], None
+        for i, name in enumerate((*cfg.rooms, *cfg.validation_rooms)):
             room = load_room(name, Path(args.scenes) / name, Path(args.renders) / name,
                              Path(args.samples) / name, base, params.samples, cfg.workers,
                              progress=True, scheduler=scheduler)
             eps = run_room(room, strategies, cfg.starts, cfg.steps, base.seed, cfg.workers,
                            progress=True, revisits=cfg.revisits, scheduler=scheduler)
-            episodes += eps
+            (episodes if i < len(cfg.rooms) else validation).extend(eps)
             if i == 0:
                 traj = trajectories(room, eps, cfg.starts[0])
             del room
@@ -70,14 +74,18 @@ def main(argv=None) -> None:
                "timing_note": "One torch thread, numba kernels single-threaded, " + (
                    f"{cfg.workers} worker process(es)." if scheduler is None
                    else "on a Dask cluster (cluster.scheduler).")}
+    context.update(validation_rooms=list(cfg.validation_rooms), room_kinds=kinds)
     with atomic_dir(args.out) as tmp:
-        write_report(tmp, episodes, summaries, skipped, cfg, context, traj)
+        q = write_report(tmp, episodes, summaries, skipped, cfg, context, traj, kinds,
+                         validation)
     for s in summaries.values():
         acc = s.onpolicy_accuracy
         print(f"{s.name:>12}: final {s.final_mean:.3f} ± {s.final_std:.3f}, AUC "
               f"{s.auc_mean:.3f}, {s.median_ms:.2f} ms/decision, revisits "
               f"{s.revisit_share:.0%}, on-policy accuracy "
               + ("-" if acc is None else f"{acc:.3f}"))
+    print(f"ours: {q['ours'] or 'none'} (chosen on: {q['ours_chosen_on']}; "
+          f"{len(cfg.validation_rooms)} validation rooms, {len(cfg.rooms)} test rooms)")
     label_s = sum(s.label_total_s for s in summaries.values())
     print(f"{len(episodes)} runs ({cfg.revisits} revisits) in {time.perf_counter() - t0:.0f} s "
           f"(OracleDepth2 labels at the visited states: {label_s:.1f} s) -> {args.out}")

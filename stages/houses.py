@@ -18,16 +18,23 @@ def main(argv=None) -> None:
                               out="output folder of the house")
     with exit_on(SceneError):
         house = build_house(args.house, params)
-    with atomic_dir(args.out) as tmp:
+    write_and_report(house, args.house, args.out, params)
+
+
+def write_and_report(house, name: str, out, params) -> None:
+    """Write the house folder (mesh, ``house.json``, ``plan.png``) to ``out`` and print
+    its storeys and centres, and the ``scenes.house_rooms`` entries not yet listed (also
+    the procedural houses' stage, ``stages.houses_procedural``)."""
+    with atomic_dir(out) as tmp:
         write_house(house, tmp)
         house_plan_png(tmp / HOUSE_PLAN, house, params.base.sphere.radius_m)
     n = len(house.meta["centres_m"])
     listed = [r for r in house.meta["rooms"] if r in params.scenes.house_rooms]
-    print(f"{args.house}: {len(house.meta['storeys_z_m'])} storey(s), {n} centre(s) "
-          f"({house.meta['centres_chosen']}) -> {args.out}")
+    print(f"{name}: {len(house.meta['storeys_z_m'])} storey(s), {n} centre(s) "
+          f"({house.meta['centres_chosen']}) -> {out}")
     if len(listed) < n:
-        print(f"{args.house}: {n - len(listed)} of its rooms are not in scenes.house_rooms; "
-              f"its entries:\n{house_room_entries(args.house, n)}")
+        print(f"{name}: {n - len(listed)} of its rooms are not in scenes.house_rooms; "
+              f"its entries:\n{house_room_entries(name, n)}")
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 """DVC stage ``train_onpolicy@<round>``: ``onpolicy.model`` trained on the round's mixed
 dataset with the ``train`` section's recipe and the same seed as the paper-recipe model
-of that name -> ``<out>/<model>/`` (model.pt, history.csv, metrics.json): the policy of
+of that name (``onpolicy.aggregate: all``: every sample, drawn by ``onpolicy.share``'s
+weights) -> ``<out>/<model>/`` (model.pt, history.csv, metrics.json): the policy of
 the next round, and the on-policy model to compare with ``models/<model>``; metrics.json
 and history.csv are copied into ``--metrics`` when given (tracked in git)."""
 
@@ -12,6 +13,7 @@ from nbv.common import design
 from nbv.common.config import load_params
 from nbv.common.io import atomic_dir
 from nbv.learn.inputs import open_split
+from nbv.learn.mix import split_sampling_weights, split_values
 from nbv.learn.predict import model_seed
 from nbv.learn.train import copy_metrics, train_model
 from stages._common import exit_on, stage_args
@@ -36,9 +38,17 @@ def main(argv=None) -> None:
         settings = design.data_settings(params.samples)
         train, val = (open_split(args.dataset, split, model, params.base.depth_max_m,
                                  settings, cfg.partition) for split in ("train", "val"))
+        weights = None
+        if params.onpolicy.aggregate == "all":  # DAgger's aggregate: share weighs, no cap
+            weights = tuple(split_sampling_weights(args.dataset, split, params.onpolicy.share)
+                            for split in ("train", "val"))
+        values = None
+        if cfg.target == "value":  # the on-policy states' move values (NaN: none)
+            values = tuple(split_values(args.dataset, split) for split in ("train", "val"))
         with atomic_dir(args.out) as tmp:
             seed = model_seed(params.base.seed, model, cfg.seed)
-            m = train_model(model, train, val, cfg, tmp / model, seed, data_settings=settings)
+            m = train_model(model, train, val, cfg, tmp / model, seed, data_settings=settings,
+                            weights=weights, values=values)
         if args.metrics:
             copy_metrics(f"{args.out}/{model}", args.metrics)
     print(f"{model} ({args.round}): best epoch {m['best_epoch']}/{m['epochs']}, val acc "

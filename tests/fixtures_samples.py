@@ -192,11 +192,12 @@ def synthetic_onpolicy_arrays(room: str, samples: dict[str, np.ndarray], n_state
 
 def write_onpolicy_tree(folder: str | Path, samples: dict[str, dict], rounds=("r1",),
                         n_states: int = 120, policies=("OracleDepth2", "CNN5D@r0"),
-                        seeds=None) -> dict:
+                        seeds=None, value_horizon: int = 0) -> dict:
     """An on-policy aggregate (``nbv.explore.onpolicy``'s layout: ``rounds.json`` and
     ``<round>/<room>/onpolicy.h5``) of synthetic states for the rooms of ``samples``
-    ({room: samples arrays}); round i draws with seed ``seeds[i]`` (default i). Returns
-    {(round, room): arrays}."""
+    ({room: samples arrays}); round i draws with seed ``seeds[i]`` (default i);
+    ``value_horizon`` > 0: with random move values (half the all-zero states get a
+    positive one). Returns {(round, room): arrays}."""
     import json
 
     from nbv.learn.onpolicyfile import ONPOLICY_FILE, ROUNDS_FILE, write_onpolicy
@@ -209,11 +210,19 @@ def write_onpolicy_tree(folder: str | Path, samples: dict[str, dict], rounds=("r
         for room, arrays in samples.items():
             a = synthetic_onpolicy_arrays(room, arrays, n_states, seed=seed,
                                           n_policies=len(policies))
+            extra = {}
+            if value_horizon:
+                rng = np.random.default_rng([seed, zlib.crc32(room.encode()), 11])
+                v = rng.uniform(0, 0.05, size=(n_states, 4)).astype(np.float32)
+                zero = np.flatnonzero(a["all_zero"])
+                v[zero[::2]] = 0.0  # half the all-zero states stay worthless
+                a["values"] = np.where(a["gains"] >= 0, v, -1).astype(np.float32)
+                extra = {"value_horizon": int(value_horizon)}
             rel = f"{rnd}/{room}/{ONPOLICY_FILE}"
             write_onpolicy(folder / rel, a, {
                 "room": room, "round": rnd, "policies": list(policies), "seed": i, "steps": 150,
                 "n_views": len(arrays["depth"]), "depth_max_m": 5.5, "tie_break": "first",
-                "params_hash": f"synthetic-onpolicy-{seed}"})
+                "params_hash": f"synthetic-onpolicy-{seed}", **extra})
             files[room] = rel
             out[(rnd, room)] = a
         entries.append({"round": rnd, "policies": list(policies), "files": files})

@@ -357,7 +357,7 @@ def test_stage_writes_dataset_and_manifest(tmp_path, monkeypatch, built):
 # --------------------------------------------------------------------------- #
 # Mixed with on-policy samples (nbv.explore.onpolicy)
 # --------------------------------------------------------------------------- #
-def _mixed(root, share, name, rounds=("r1",), **cfg_kwargs):
+def _mixed(root, share, name, rounds=("r1",), aggregate="balanced", **cfg_kwargs):
     """Synthetic samples of ROOMS (room_x held out), an on-policy aggregate of theirs and
     a mixed dataset at ``share``: (samples, onpolicy folder, out, manifest)."""
     from nbv.learn.mix import build_mixed_dataset
@@ -376,7 +376,7 @@ def _mixed(root, share, name, rounds=("r1",), **cfg_kwargs):
                                        **cfg_kwargs})
     out = root / name
     manifest = build_mixed_dataset(samples, onpolicy, out, cfg, share, 2020, 5.5,
-                                   exclude_rooms=("room_x",))
+                                   exclude_rooms=("room_x",), aggregate=aggregate)
     return samples, onpolicy, out, manifest
 
 
@@ -410,6 +410,49 @@ def test_mixed_dataset_holds_the_share_in_every_split_and_class(mixed):
         assert (got["neighbourhood"], got["onpolicy"]) == (4 * k_n, 4 * k_p)
         assert got["share"] == pytest.approx(k_p / (k_n + k_p), abs=1e-6)
         assert all(m["policies"] == ["r1/OracleDepth2", "r1/CNN5D@r0"] for m in metas)
+
+
+def test_aggregate_all_keeps_every_sample_and_weighs_by_the_share(mixed):
+    """onpolicy.aggregate: all (DAgger's aggregate): every usable sample of both pools is
+    in the dataset, each in its view's split; the sampling weights give every class 1/4
+    and the on-policy samples ``share`` of each class."""
+    from nbv.learn.dataset import gather
+    from nbv.learn.mix import gather_onpolicy, split_sampling_weights
+
+    samples, onpolicy, _, _ = mixed
+    _, _, out, manifest = _mixed(mixed[0].parent, 0.25, "mix_all", aggregate="all")
+    pool = gather(samples, ROOMS, ("room_x",))
+    opool = gather_onpolicy(onpolicy, pool.rooms, pool.n_views, ("room_x",))
+    assert manifest["n_samples"] == len(pool) + len(opool)  # none left out
+    assert manifest["onpolicy"]["aggregate"] == "all"
+    assert sum(manifest["onpolicy"]["counts"][s]["onpolicy"] for s in SPLITS) == len(opool)
+    units = {}
+    for s in SPLITS:
+        a, _ = _split_arrays(out, manifest, s, ["label", "source", "room", "view"])
+        units[s] = set(zip(a["room"].tolist(), a["view"].tolist()))
+        w = split_sampling_weights(out, s, 0.25)
+        assert w.shape == a["label"].shape and w.sum() == pytest.approx(1.0)
+        for c in range(4):
+            mine = a["label"] == c
+            assert w[mine].sum() == pytest.approx(0.25)
+            assert w[mine & (a["source"] == 1)].sum() == pytest.approx(0.25 * 0.25)
+    for i, x in enumerate(SPLITS):
+        for y in SPLITS[i + 1:]:
+            assert not units[x] & units[y], (x, y)
+
+
+def test_sampling_weights_by_hand():
+    from nbv.learn.mix import sampling_weights
+
+    source = np.array([0, 0, 1, 0, 1, 1, 0])
+    label = np.array([0, 0, 0, 1, 1, 1, 2])
+    w = sampling_weights(source, label, 0.4)
+    third = 1 / 3  # three classes present
+    np.testing.assert_allclose(w, [0.3 * third, 0.3 * third, 0.4 * third,   # class 0
+                                   0.6 * third, 0.2 * third, 0.2 * third,   # class 1
+                                   third])                                  # class 2: no on-policy
+    np.testing.assert_allclose(sampling_weights(source, label, 0.0)[[2, 4, 5]], 0.0)
+    np.testing.assert_allclose(sampling_weights(source, label, 1.0)[[0, 1, 3]], 0.0)
 
 
 def test_mixed_dataset_puts_no_view_in_two_splits(mixed):
@@ -561,7 +604,9 @@ def test_docs_cover_the_onpolicy_arrays_and_attribute(mixed):
         keys, attrs = set(f), set(f.attrs)
     assert keys == set(SCHEMA) | set(ONPOLICY_FIELDS)
     assert attrs == set(ATTRS) | set(ONPOLICY_ATTRS)
-    for k, fld in ONPOLICY_FIELDS.items():
+    from nbv.learn.shards import VALUE_FIELDS
+
+    for k, fld in {**ONPOLICY_FIELDS, **VALUE_FIELDS}.items():
         assert k in rows, f"{k} not documented in {DOC}"
         shape, dtype, unit = rows[k][:3]
         want = "(N, ceil(n_views / 8))" if fld.shape == (-1,) else \

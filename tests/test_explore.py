@@ -8,6 +8,7 @@ tests the plumbing (loading, inputs, ranking), not trained behaviour.
 
 import dataclasses
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +17,7 @@ import torch
 import yaml
 
 from nbv.common.config import ConfigError, Explore, from_dict
-from nbv.common.names import HANDCRAFTED_STRATEGIES, MODEL_INPUTS
+from nbv.common.names import HANDCRAFTED_STRATEGIES, PAPER_MODELS
 from nbv.explore.analysis import QUALITY_KEYS, findings, quality
 from nbv.explore.report import write_report
 from nbv.explore.room import make_room
@@ -593,7 +594,7 @@ def test_explore_defaults_match_params_and_model_names(params):
     assert params.explore.starts == (32, 43, 140, 144, 45) and params.explore.steps == 150
     assert params.explore.revisits == "allow"  # the paper's protocol
     rounds = {f"{params.onpolicy.model}@{r}" for r in params.onpolicy.rounds}
-    assert set(params.explore.strategies) == (set(HANDCRAFTED_STRATEGIES) | set(MODEL_INPUTS)
+    assert set(params.explore.strategies) == (set(HANDCRAFTED_STRATEGIES) | set(PAPER_MODELS)
                                               | rounds)  # every round's on-policy model too
 
 
@@ -714,24 +715,26 @@ def test_stage_end_to_end(tmp_path, params, small_camera):
     from nbv.scenes.frames import FRAMES_FILE, read_frames, write_frames
     from stages.explore import main
 
-    room = "room_003"
-    scene = build_scene(room, params)
-    write_scene(scene, tmp_path / "scenes" / room)
-    g = make_view_graph(scene.centre_m)
-    depth = render_views(scene.mesh, g.T_world_cam, small_camera, 0.1, 5.5)
-    write_frames(tmp_path / "renders" / room / FRAMES_FILE, depth, g, small_camera,
-                 {"room": room, "centre_m": scene.centre_m})
-    frames = read_frames(tmp_path / "renders" / room / FRAMES_FILE)
-    write_dome(tmp_path / "samples" / room / DOME_FILE,
-               room_volume(frames, scene.bounds_m, params.base, params.samples))
-    # the stage checks the room's samples file's design settings (no sample is read)
-    write_samples(tmp_path / "samples" / room / SAMPLES_FILE,
-                  {k: np.zeros((0, *f.shape), f.dtype) for k, f in
-                   schema(design.data_settings(params.samples)).items()},
-                  {"room": room, "n_views": g.n_views})
+    for room in ("room_003", "room_004"):  # a test room and a validation room
+        scene = build_scene(room, params)
+        write_scene(scene, tmp_path / "scenes" / room)
+        g = make_view_graph(scene.centre_m)
+        depth = render_views(scene.mesh, g.T_world_cam, small_camera, 0.1, 5.5)
+        write_frames(tmp_path / "renders" / room / FRAMES_FILE, depth, g, small_camera,
+                     {"room": room, "centre_m": scene.centre_m})
+        frames = read_frames(tmp_path / "renders" / room / FRAMES_FILE)
+        write_dome(tmp_path / "samples" / room / DOME_FILE,
+                   room_volume(frames, scene.bounds_m, params.base, params.samples))
+        # the stage checks the room's samples file's design settings (no sample is read)
+        write_samples(tmp_path / "samples" / room / SAMPLES_FILE,
+                      {k: np.zeros((0, *f.shape), f.dtype) for k, f in
+                       schema(design.data_settings(params.samples)).items()},
+                      {"room": room, "n_views": g.n_views})
+    write_random_checkpoint(tmp_path / "models" / "CNN4D", "CNN4D")
     raw = yaml.safe_load((Path(__file__).resolve().parents[1] / "params.yaml").read_text())
-    raw["explore"].update(rooms=[room], starts=[32, 45], steps=12, early_step=5,
-                          strategies=["Random", "BaseGain", "OracleDepth2", "CNN2D"])
+    raw["explore"].update(rooms=["room_003"], validation_rooms=["room_004"], starts=[32, 45],
+                          steps=12, early_step=5,
+                          strategies=["Random", "BaseGain", "OracleDepth2", "CNN2D", "CNN4D"])
     (tmp_path / "params.yaml").write_text(yaml.safe_dump(raw))
     out = tmp_path / "eval" / "exploration"
     main(["--params", str(tmp_path / "params.yaml"), "--scenes", str(tmp_path / "scenes"),
@@ -739,13 +742,23 @@ def test_stage_end_to_end(tmp_path, params, small_camera):
           "--models", str(tmp_path / "models"), "--models-onpolicy",
           str(tmp_path / "models_onpolicy"), "--out", str(out)])
     m = json.loads((out / "metrics.json").read_text())
-    assert list(m["strategies"]) == ["Random", "BaseGain", "OracleDepth2"]
+    assert list(m["strategies"]) == ["Random", "BaseGain", "OracleDepth2", "CNN4D"]
     assert m["skipped"] == ["CNN2D"] and m["runs_per_strategy"] == 2
     assert m["revisits"] == "allow" and m["quality"]["revisits"] == "allow"
     assert m["quality"]["basegain_final"] == m["strategies"]["BaseGain"]["final_mean"]
-    assert len((out / "decisions.csv").read_text().splitlines()) == 1 + 3 * 2 * 12
-    assert len((out / "coverage.csv").read_text().splitlines()) == 1 + 3 * 2 * 13
+    assert len((out / "decisions.csv").read_text().splitlines()) == 1 + 4 * 2 * 12
+    assert len((out / "coverage.csv").read_text().splitlines()) == 1 + 4 * 2 * 13
     assert "checkpoint not found" in (out / "findings.md").read_text()
+    q = m["quality"]
+    assert (q["ours"], q["ours_chosen_on"]) == ("CNN4D", "validation")
+    assert (q["test_rooms"], q["validation_rooms"], q["room_kinds"]) == (1, 1, {"procedural": 1})
+    assert m["room_kinds"] == {"room_003": "procedural", "room_004": "procedural"}
+    assert m["by_kind"]["procedural"]["rooms"] == ["room_003"]
+    v = json.loads((out / "validation" / "metrics.json").read_text())
+    assert v["validation_rooms"] == ["room_004"] and v["runs_per_strategy"] == 2
+    assert list(v["strategies"]) == list(m["strategies"]) and v["ours"] == "CNN4D"
+    assert v["strategies"]["BaseGain"]["auc_mean"] != m["strategies"]["BaseGain"]["auc_mean"]
+    assert "room_004" in (out / "validation" / "table.md").read_text()
 
 
 # --------------------------------------------------------------------------- #
@@ -857,3 +870,201 @@ def test_frozen_single_sample_networks_take_the_same_views(fx, models_dir):
             state.visit(32)
             np.testing.assert_allclose(a.logits(32, state.state), b.logits(32, state.state),
                                        rtol=0, atol=1e-5)
+
+
+# --------------------------------------------------------------------------- #
+# Room sets and kinds: validation rooms, ours chosen on them, figures per kind
+# --------------------------------------------------------------------------- #
+def test_room_kind_of_each_kind():
+    """Scenes.room_kind: procedural, mesh, procedural_house and mesh_house;
+    explore.room_kinds overrides it; an undefined room is a ConfigError."""
+    from nbv.common.config_data import House, HouseRoom, MeshRoom, ProceduralRoom, Scenes
+
+    scenes = Scenes(procedural=None, procedural_rooms={"p": ProceduralRoom(seed=1)},
+                    mesh_rooms={"m": MeshRoom(path="m.ply")}, houses={"h": House(path="h.ply")},
+                    house_rooms={"h_0": HouseRoom("h", 0), "ph_1": HouseRoom("ph", 1)})
+    if "procedural_houses" in {f.name for f in dataclasses.fields(Scenes)}:
+        from nbv.common.config_data import ProceduralHouse
+
+        scenes = dataclasses.replace(scenes, procedural_houses={"ph": ProceduralHouse(seed=3)})
+    else:  # before scenes.procedural_houses exists: the attribute room_kind reads
+        object.__setattr__(scenes, "procedural_houses", {"ph": object()})
+    assert [scenes.room_kind(n) for n in ("p", "m", "h_0", "ph_1")] == \
+        ["procedural", "mesh", "mesh_house", "procedural_house"]
+    with pytest.raises(ConfigError, match="'nowhere' is defined in none of"):
+        scenes.room_kind("nowhere")
+    cfg = explore_cfg(rooms=["p", "m"], room_kinds={"m": "scan"})
+    assert (cfg.room_kind("p", scenes), cfg.room_kind("m", scenes)) == ("procedural", "scan")
+
+
+def test_project_rooms_have_their_kinds(params):
+    kinds = {r: params.explore.room_kind(r, params.scenes) for r in params.explore.rooms}
+    assert kinds == {"room_003": "procedural", "room_004": "procedural",
+                     "room_005": "procedural", "morse": "mesh"}
+    assert params.explore.validation_rooms == () and params.explore.room_kinds == {}
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"validation_rooms": ["r"]}, "explore.validation_rooms: 'r' is also a test room"),
+    ({"validation_rooms": ["v", "v"]}, "explore.validation_rooms: a room is listed twice"),
+    ({"room_kinds": {"x": "mesh"}}, "explore.room_kinds.x: not a room"),
+    ({"room_kinds": {"r": "pooled"}}, "explore.room_kinds.r: use letters"),
+])
+def test_bad_room_sets_name_the_key(change, message):
+    with pytest.raises(ConfigError, match=message):
+        from_dict(Explore, {**explore_raw(), "rooms": ["r"], **change}, "explore")
+
+
+def _validation_params(**onpolicy):
+    """params.yaml with room_005 a validation room instead of a test room."""
+    def mutate(r):
+        r["explore"].update(rooms=["room_003", "room_004", "morse"],
+                            validation_rooms=["room_005"])
+        r["onpolicy"].update(onpolicy)
+    return mutate
+
+
+@pytest.mark.parametrize("mutate, message", [
+    (lambda r: r["explore"].update(validation_rooms=["room_042"]),
+     "explore.validation_rooms: 'room_042' is not in rooms"),
+    (lambda r: r["explore"].update(validation_rooms=["room_001"]),
+     "explore.validation_rooms: 'room_001' is also in dataset.train_rooms"),
+    (lambda r: r["explore"].update(validation_rooms=["morse"]),
+     "explore.validation_rooms: 'morse' is also a test room (explore.rooms)"),
+    (_validation_params(rooms=["room_005"]),
+     "explore.validation_rooms: 'room_005' is also in onpolicy.rooms"),
+])
+def test_validation_rooms_are_disjoint_from_the_other_sets(tmp_path, mutate, message):
+    from nbv.common.config import load_params
+
+    from .conftest import write_params
+
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        load_params(write_params(tmp_path, mutate))
+    p = load_params(write_params(tmp_path, _validation_params()))
+    assert p.explore.validation_rooms == ("room_005",)
+
+
+def _runs(finals: dict, room: str, starts=(0, 1)):
+    """hand_episode runs of each strategy in ``room``: finals[name] = one final per start."""
+    return [hand_episode(n, s, [0, 1], f[i], room=room) for n, f in finals.items()
+            for i, s in enumerate(starts)]
+
+
+def test_ours_is_chosen_on_the_validation_rooms():
+    """With validation rooms ours is the learned model but CNN5D of the best mean AUC on
+    them, though another model wins on the test rooms (and an on-policy model ran);
+    without, today's rule on the test rooms; named: named."""
+    from nbv.explore.analysis import pick_ours
+
+    test = _runs({"OracleDepth2": (0.9, 0.9), "Count": (0.8, 0.6), "CNN5D": (0.5, 0.5),
+                  "CNN2D": (0.6, 0.6), "CNN4D": (0.8, 0.8), "CNN5D@r1": (0.7, 0.7)}, "t")
+    val = _runs({"OracleDepth2": (0.9, 0.9), "Count": (0.8, 0.6), "CNN5D": (0.95, 0.95),
+                 "CNN2D": (0.8, 0.7), "CNN4D": (0.5, 0.6), "CNN5D@r1": (0.7, 0.7)}, "v")
+    order = ["OracleDepth2", "Count", "CNN5D", "CNN2D", "CNN4D", "CNN5D@r1"]
+    S, V = summarise(test, order), summarise(val, order)
+    ctx = {"runs_per_strategy": 2, "rooms": ["t"], "validation_rooms": ["v"]}
+    q = quality(S, test, None, ctx, V, {"t": "procedural", "v": "mesh"})
+    assert q["ours"] == "CNN2D" and q["ours_chosen_on"] == "validation"   # not CNN5D (0.95)
+    assert "validation" in q["ours_chosen_by"]
+    # the report reads the test rooms once: CNN2D's test figures
+    assert q["ours_final"] == 0.6 and q["ours_auc"] == 0.3
+    assert q["ours_minus_od2_auc"] == pytest.approx(-0.15)   # (0.6 - 0.9) / 2 per run
+    assert q["ours_minus_count_auc"] == pytest.approx(-0.05)  # -0.1, +0.0 -> -0.05
+    assert q["ours_minus_count_auc_se"] is None                # one test room: no clustered SE
+    assert (q["od2_auc"], q["count_auc"]) == (0.45, 0.35) and q["ours_median_ms"] == 1.0
+    assert (q["test_rooms"], q["validation_rooms"], q["room_kinds"]) == (1, 1, {"procedural": 1})
+    assert pick_ours(V, None)[0] == "CNN5D@r1"                # test rule: the on-policy model
+    q = quality(S, test, None, {"runs_per_strategy": 2, "rooms": ["t"]})
+    assert (q["ours"], q["ours_chosen_on"]) == ("CNN5D@r1", "test")
+    q = quality(S, test, None, {"runs_per_strategy": 2}, {})   # no validation runs: test rule
+    assert q["ours_chosen_on"] == "test"
+    q = quality(S, test, "CNN4D", ctx, V)
+    assert (q["ours"], q["ours_chosen_on"]) == ("CNN4D", "named")
+
+
+def test_figures_per_kind_and_pooled_by_hand():
+    """summarise_by_kind, kind_metrics and the findings' per-kind tables on rooms a, b
+    (procedural) and c (mesh), two starts each; AUC = final / 2 here."""
+    from nbv.explore.analysis import kind_metrics
+    from nbv.explore.report import findings_md
+    from nbv.explore.simulate import clustered_standard_error, standard_error, summarise_by_kind
+
+    cnn = {"a": (0.6, 0.8), "b": (0.4, 0.6), "c": (0.9, 0.7)}
+    base = {"a": (0.5, 0.5), "b": (0.5, 0.3), "c": (0.3, 0.5)}
+    eps = [e for r in "abc" for e in _runs({"BaseGain": base[r], "CNN2D": cnn[r]}, r)]
+    kinds = {"a": "procedural", "b": "procedural", "c": "mesh"}
+    S = summarise(eps, ["BaseGain", "CNN2D"])
+    by = summarise_by_kind(eps, list(S), kinds)
+    assert list(by) == ["procedural", "mesh", "pooled"]
+    assert by["procedural"]["CNN2D"].final_mean == pytest.approx(np.mean([0.6, 0.8, 0.4, 0.6]))
+    assert by["mesh"]["BaseGain"].auc_mean == pytest.approx(np.mean([0.3, 0.5]) / 2)
+    assert by["pooled"]["CNN2D"].final_mean == S["CNN2D"].final_mean  # pooled = all runs
+    m = kind_metrics(eps, S, kinds, None)
+    assert m["by_kind"]["procedural"]["rooms"] == ["a", "b"]
+    assert m["by_kind"]["mesh"]["strategies"]["CNN2D"]["final_mean"] == pytest.approx(0.8)
+    assert m["by_kind"]["pooled"]["strategies"]["BaseGain"]["final_mean"] == \
+        pytest.approx(2.6 / 6, abs=1e-6)
+    d = {k: m["paired"][k]["CNN2D"]["BaseGain"] for k in ("procedural", "mesh", "pooled")}
+    diff = {"a": [0.1, 0.3], "b": [-0.1, 0.3], "c": [0.6, 0.2]}   # CNN2D - BaseGain per run
+    proc = diff["a"] + diff["b"]
+    assert d["procedural"]["final_mean"] == pytest.approx(0.15)
+    assert d["procedural"]["final_se"] == pytest.approx(standard_error(proc), abs=1e-6)
+    assert d["procedural"]["final_se_rooms"] == pytest.approx(
+        np.std([0.2, 0.1], ddof=1) / np.sqrt(2), abs=1e-6)          # room means 0.2, 0.1
+    assert d["mesh"]["runs"] == 2 and d["mesh"]["rooms"] == 1 and d["mesh"]["final_se_rooms"] is None
+    everything = [x for r in "abc" for x in diff[r]]
+    assert d["pooled"]["final_mean"] == pytest.approx(np.mean(everything), abs=1e-6)
+    assert d["pooled"]["auc_se_rooms"] == pytest.approx(
+        clustered_standard_error(np.array(everything) / 2, list("aabbcc")), abs=1e-6)
+    assert d["pooled"]["final_se_rooms"] == pytest.approx(
+        np.std([0.2, 0.1, 0.4], ddof=1) / np.sqrt(3), abs=1e-6)
+    context = {"rooms": list("abc"), "starts": [0, 1], "steps": 1, "runs_per_strategy": 6}
+    text = findings_md(S, {}, explore_cfg(steps=1, early_step=1), context, eps,
+                       quality(S, eps, None, context, None, kinds), kinds)
+    table = text.split("## Per room kind")[1].split("## ")[0]
+    assert ("| strategy | procedural final | procedural AUC | mesh final | mesh AUC "
+            "| pooled final | pooled AUC |") in table
+    assert "| CNN2D | 0.600 | 0.300 | 0.800 | 0.400 | 0.667 | 0.333 |" in table
+    assert "| BaseGain | 0.450 | 0.225 | 0.400 | 0.200 | 0.433 | 0.217 |" in table
+    paired = text.split("## Paired differences per room kind")[1]
+    assert "| procedural | CNN2D - BaseGain | 4 (2) | +0.150 ± 0.096 (0.050) " \
+        "| +0.075 ± 0.048 (0.025) | no |" in paired
+    assert "| mesh | CNN2D - BaseGain | 2 (1) | +0.400 ± 0.200 | +0.200 ± 0.100 | no |" in paired
+    # one kind: the per-kind table, no per-kind paired table (it would be the pooled one)
+    one = findings_md(S, {}, explore_cfg(steps=1, early_step=1), context, eps, None,
+                      dict.fromkeys("abc", "procedural"))
+    assert "## Per room kind" in one and "## Paired differences per room kind" not in one
+
+
+def test_report_writes_the_validation_folder(tmp_path):
+    """validation/metrics.json and table.md: the ranking on the validation rooms and
+    the choice; without validation rooms a note, so the outputs are the same files."""
+    from nbv.explore.report import write_report
+
+    test = _runs({"BaseGain": (0.5, 0.5), "CNN2D": (0.6, 0.6), "CNN4D": (0.8, 0.8)}, "t")
+    val = _runs({"BaseGain": (0.5, 0.5), "CNN2D": (0.9, 0.7), "CNN4D": (0.4, 0.6)}, "v")
+    S = summarise(test, ["BaseGain", "CNN2D", "CNN4D"])
+    kinds = {"t": "procedural", "v": "mesh"}
+    context = {"rooms": ["t"], "validation_rooms": ["v"], "starts": [0, 1], "steps": 1,
+               "runs_per_strategy": 2, "seed": SEED, "room_kinds": kinds}
+    cfg = explore_cfg(steps=1, early_step=1)
+    (tmp_path / "a").mkdir()
+    write_report(tmp_path / "a", test, S, {}, cfg, context, None, kinds, val)
+    vm = json.loads((tmp_path / "a" / "validation" / "metrics.json").read_text())
+    assert vm["ours"] == "CNN2D" and vm["ours_chosen_on"] == "validation"
+    assert [r["model"] for r in vm["ranking"]] == ["CNN2D", "CNN4D"]
+    assert vm["strategies"]["CNN2D"]["final_mean"] == pytest.approx(0.8)
+    assert vm["room_kinds"] == {"v": "mesh"} and list(vm["by_kind"]) == ["mesh", "pooled"]
+    m = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    assert m["quality"]["ours"] == "CNN2D" and m["quality"]["ours_final"] == 0.6
+    assert list(m["by_kind"]) == ["procedural", "pooled"]              # test rooms only
+    assert "| CNN2D | 0.400 | 0.800 | ours |" in (tmp_path / "a" / "validation" /
+                                                 "table.md").read_text()
+    (tmp_path / "b").mkdir()
+    write_report(tmp_path / "b", test, S, {}, cfg, {**context, "validation_rooms": []}, None,
+                 kinds)
+    vm = json.loads((tmp_path / "b" / "validation" / "metrics.json").read_text())
+    assert vm["validation_rooms"] == [] and "no validation rooms" in vm["note"]
+    assert vm["ours"] == "CNN4D" and vm["ours_chosen_on"] == "test"
+    assert "no validation rooms" in (tmp_path / "b" / "validation" / "table.md").read_text()

@@ -192,7 +192,7 @@ def test_feature_resizing(resnet_file):
 
 def test_every_model_has_a_builder():
     assert set(CNN_MODELS) | set(MLP_MODELS) == set(MODEL_INPUTS)
-    assert np.unique([n_channels(m) for m in CNN_MODELS]).tolist() == [1, 2, 4, 5]
+    assert np.unique([n_channels(m) for m in CNN_MODELS]).tolist() == [1, 2, 4, 5, 6]  # 6: CNN5DVisits
 
 
 def test_imagenet_weights_offline_is_an_error_naming_the_key(tmp_path, monkeypatch):

@@ -198,6 +198,8 @@ def test_file_roundtrip_and_errors(tmp_path, collected):
     (lambda p: (p["onpolicy"].update(rounds={}), p["explore"].update(ours=None)),
      "explore.strategies: 'CNN5D@r1' names no on-policy round"),
     (lambda p: p["onpolicy"].update(share=1.5), "onpolicy.share: must be in [0, 1]"),
+    (lambda p: p["onpolicy"].update(beta=-0.1), "onpolicy.beta: must be in [0, 1]"),
+    (lambda p: p["onpolicy"].update(aggregate="some"), "onpolicy.aggregate: expected one of"),
     (lambda p: p["onpolicy"].update(starts=0), "onpolicy.starts: must be >= 1"),
     (lambda p: p["onpolicy"].update(colour="red"), "onpolicy.colour: unknown key"),
     (lambda p: p["explore"].update(strategies=["Random", "CNN5D@r9"], ours=None),
@@ -376,3 +378,61 @@ def test_round_files_do_not_depend_on_the_workers(tmp_path, fx, models_dir, para
                       dataclasses.replace(params, onpolicy=cfg))
         files[jobs] = (out / "r1" / "room_000" / "onpolicy.h5").read_bytes()
     assert files[1] == files[2]
+
+
+def test_training_replicates_start_elsewhere():
+    """train.seed > 0 (a replicate) draws other start views, the expert's runs included;
+    seed 0 keeps the draws of the versions before the option."""
+    base = round_starts(642, 8, SEED, "room_000", "r1")
+    assert round_starts(642, 8, SEED, "room_000", "r1", train_seed=0).tolist() == base.tolist()
+    one = round_starts(642, 8, SEED, "room_000", "r1", train_seed=1)
+    assert one.tolist() != base.tolist()
+    assert one.tolist() == round_starts(642, 8, SEED, "room_000", "r1", train_seed=1).tolist()
+    assert one.tolist() != round_starts(642, 8, SEED, "room_000", "r1", train_seed=2).tolist()
+
+
+def test_beta_schedule(params):
+    cfg = dataclasses.replace(params.onpolicy, rounds={"r1": "r0", "r2": "r1", "r3": "r2"},
+                              beta=0.5)
+    assert [cfg.beta_of(r) for r in cfg.rounds] == [0.0, 0.5, 0.25]
+    assert dataclasses.replace(cfg, beta=0.0).beta_of("r3") == 0.0
+
+
+@pytest.mark.parametrize("beta", [0.0, 1.0, 0.5])
+def test_the_mixture_lets_the_expert_decide_with_probability_beta(fx, models_dir, params, beta):
+    """DAgger's mixed policy: beta 1 is the expert's run, beta 0 the learner's; in between
+    each decision is one of theirs, by a seeded draw (the same run twice)."""
+    from nbv.explore.onpolicy import Mixture
+
+    (expert, learner), _ = build_strategies(["OracleDepth2", "CNN5D"], params.explore,
+                                            models_dir)
+    room = fx["room"]
+    mix = Mixture(learner, expert, beta, "mixed")
+    ep = run_episode(room, mix, 161, STEPS, SEED)
+    again = run_episode(room, Mixture(learner, expert, beta, "mixed"), 161, STEPS, SEED)
+    np.testing.assert_array_equal(ep.views, again.views)
+    if beta in (0.0, 1.0):
+        alone = run_episode(room, expert if beta else learner, 161, STEPS, SEED)
+        np.testing.assert_array_equal(ep.views, alone.views)
+        assert mix.expert_decisions == (STEPS if beta else 0)
+    else:
+        assert 0 < mix.expert_decisions < STEPS
+        # the expert's decisions are its own choice: the label of that state
+        assert (ep.choice[1:] == ep.od2_gains[1:].argmax(axis=1)).sum() >= mix.expert_decisions
+
+
+def test_a_round_with_beta_runs_the_mixture_and_names_it(tmp_path, fx, models_dir, params,
+                                                         monkeypatch):
+    import nbv.explore.onpolicy as onpolicy
+
+    monkeypatch.setattr(onpolicy, "load_room", lambda name, *a, **k: fx["room"])
+    cfg = dataclasses.replace(params.onpolicy, rooms=("room_000",), starts=1, steps=6,
+                              rounds={"r1": "r0", "r2": "r1"}, beta=0.5)
+    p = dataclasses.replace(params, onpolicy=cfg)
+    start_rounds(models_dir, cfg.first_policies, tmp_path / "m0", tmp_path / "d0")
+    collect_round("r1", tmp_path / "d0", tmp_path / "m0", "s", "r", "x", tmp_path / "d1", p)
+    write_random_checkpoint(tmp_path / "m1" / "CNN5D", "CNN5D", seed=9)
+    s2 = collect_round("r2", tmp_path / "d1", tmp_path / "m1", "s", "r", "x", tmp_path / "d2", p)
+    assert s2["policies"] == ["CNN5D@r1+OracleDepth2@0.5"] and s2["beta"] == 0.5
+    _, attrs = read_onpolicy(tmp_path / "d2" / "r2" / "room_000" / "onpolicy.h5")
+    assert attrs["policies"] == ["CNN5D@r1+OracleDepth2@0.5"]

@@ -482,3 +482,39 @@ def test_train_seed_gives_another_replicate(tmp_path):
     a, b = _state(outs[0]), _state(outs[1])
     assert not all(torch.equal(a[key], b[key]) for key in a)
     assert load_checkpoint(outs[1] / "model.pt").train_config["seed"] == 1
+
+
+def test_weighted_sampling_draws_by_the_weights(tmp_path, monkeypatch):
+    """onpolicy.aggregate: all: an epoch is max_train_samples draws by the weights, from
+    the whole pool (none left out), the same draws in every run; samples of weight 0
+    are never trained on."""
+    import nbv.learn.train as train_mod
+
+    data, val = quadrant_data(48, 1, 3), quadrant_data(16, 1, 4)
+    w_train = np.where(np.arange(48) % 3 == 0, 0.0, 1.0)
+    w_train /= w_train.sum()
+    w_val = np.full(16, 1 / 16)
+    seen = []
+    real = train_mod.run_epoch
+
+    def spy(net, d, order, *args, **kwargs):
+        if d is data:
+            seen.append(np.asarray(order).copy())
+        return real(net, d, order, *args, **kwargs)
+
+    monkeypatch.setattr(train_mod, "run_epoch", spy)
+    cfg = config(epochs=2, max_train_samples=30)
+    m = train_model("CNNDepth", data, val, cfg, tmp_path / "a", seed=5, progress=False,
+                    weights=(w_train, w_val))
+    assert (m["n_train"], m["n_train_pool"], m["sampling"]) == (30, 48, "weighted")
+    assert [len(o) for o in seen] == [30, 30]
+    assert not any((o % 3 == 0).any() for o in seen)  # weight 0: never drawn
+    assert not np.array_equal(seen[0], seen[1])  # each epoch its own draws
+    train_model("CNNDepth", data, val, cfg, tmp_path / "b", seed=5, progress=False,
+                weights=(w_train, w_val))
+    np.testing.assert_array_equal(np.concatenate(seen[:2]), np.concatenate(seen[2:]))
+    a, b = _state(tmp_path / "a"), _state(tmp_path / "b")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    with pytest.raises(ValueError, match="train: 47 sampling weights for 48 samples"):
+        train_model("CNNDepth", data, val, cfg, tmp_path / "c", seed=5, progress=False,
+                    weights=(w_train[:47], w_val))

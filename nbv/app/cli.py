@@ -2,7 +2,8 @@
 
 Commands:
   show-room     floor plan of a room at the capture height and a grid of depth images;
-                of a house (scenes.houses): the floor plan of each storey with its centres
+                of a house (scenes.houses, scenes.procedural_houses): the floor plan of
+                each storey with its centres
   houses        a house's centres and the scenes.house_rooms entries of its rooms
   show-sample   one sample: depth, utility map, gains and label, the history's coverage
   inspect       a dataset shard: counts, balance, provenance; --png montage; --check
@@ -23,7 +24,8 @@ DEFAULT_SHOW_VIEWS = (32, 43, 140, 144, 45, 12, 18, 23)
 
 def _house(args):
     """The house ``args.room`` as its stage wrote it under ``--houses``, else built now
-    from params.yaml (``nbv.scenes.houses.build_house``); None when it is no house."""
+    from params.yaml (``nbv.scenes.houses.build_house``, a procedural house
+    ``nbv.scenes.procedural_houses.build_procedural_house``); None when it is no house."""
     from nbv.common.config_data import load_data_params
     from nbv.scenes.houses import HOUSE_META, build_house, read_house
 
@@ -31,6 +33,10 @@ def _house(args):
     if (folder / HOUSE_META).is_file():
         return read_house(folder)
     params = load_data_params(args.params)
+    if args.room in params.scenes.procedural_houses:
+        from nbv.scenes.procedural_houses import build_procedural_house
+
+        return build_procedural_house(args.room, params)
     if args.room not in params.scenes.houses:
         return None
     return build_house(args.room, params)
@@ -41,7 +47,8 @@ def houses(args) -> Path | None:
 
     house = _house(args)
     if house is None:
-        raise ValueError(f"{args.room!r} is not in scenes.houses (params {args.params})")
+        raise ValueError(f"{args.room!r} is not in scenes.houses or scenes.procedural_houses "
+                         f"(params {args.params})")
     for k, c in enumerate(house.centres):
         print(f"{args.room}_{k}: centre {[round(float(x), 3) for x in c]}")
     print(house_room_entries(args.room, len(house.centres)), end="")

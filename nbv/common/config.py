@@ -8,7 +8,7 @@ explore and on-policy stages and ``Params``, the whole file with its cross-secti
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
@@ -112,10 +112,13 @@ class Train:
     mlp_input_size: int
     """Side each 64 x 64 channel is resized to (bilinear) before ResNet-101: 64 = not
     resized (the paper resizes every input to 64 x 64), 224 = ImageNet's resolution."""
-    target: Literal["hard", "soft"]
+    target: Literal["hard", "soft", "value"]
     """What the cross-entropy is taken against: ``hard`` = the OracleDepth2 label (the
     paper), ``soft`` = a distribution over the four directions derived from the gains
-    (``nbv.learn.train.soft_targets``)."""
+    (``nbv.learn.train.soft_targets``), ``value`` = the same distribution of the moves'
+    ``value_horizon``-move values (``nbv.explore.values``) where a sample has them (the
+    on-policy states), the label elsewhere (so the paper-recipe models train as with
+    ``hard``)."""
     soft_temperature: float
     """Temperature of the soft target: softmax of gain / (temperature * best gain) over
     the directions that exist; small = close to the label, large = close to uniform."""
@@ -136,6 +139,10 @@ class Train:
     optimizer: Literal["sgd", "adam"]
     """``sgd`` (the paper: ``lr`` with ``momentum``) or ``adam`` (``lr``, torch's
     default betas; ``momentum`` unused)."""
+    value_horizon: int = 0
+    """H of the value targets: the on-policy rounds give every state the coverage an
+    expert rollout gains over H moves after each move (``nbv.explore.values``); 0 = no
+    values (``target: value`` needs H >= 1)."""
 
     def validate(self, key: str) -> None:
         if not self.models:
@@ -168,6 +175,11 @@ class Train:
             raise ConfigError(f"{key}.soft_temperature: must be > 0, got {self.soft_temperature}")
         if self.seed < 0:
             raise ConfigError(f"{key}.seed: must be >= 0, got {self.seed}")
+        if self.value_horizon < 0:
+            raise ConfigError(f"{key}.value_horizon: must be >= 0, got {self.value_horizon}")
+        if self.target == "value" and self.value_horizon < 1:
+            raise ConfigError(f"{key}.target: value needs value_horizon >= 1 (the moves' "
+                              "values over that many moves), got 0")
         if self.patience is not None and self.patience < 1:
             raise ConfigError(f"{key}.patience: must be null or >= 1, got {self.patience}")
         if self.mlp_input_size < 32:
@@ -252,13 +264,27 @@ class Explore:
     visited."""
     ours: str | None
     """The model the ``quality`` metrics compare with the paper-recipe CNN5D (a model
-    of ``strategies``); null = the learned model other than CNN5D with the highest
-    mean final coverage in this run (chosen on the same runs it is then compared on)."""
+    of ``strategies``); null = chosen by the stage: with ``validation_rooms``, the
+    learned model other than CNN5D with the highest mean AUC on them; without, the best
+    on-policy model by mean final coverage on the test rooms (chosen on the same runs
+    it is then compared on), else the best learned model other than CNN5D."""
+    validation_rooms: tuple[str, ...] = ()
+    """Rooms every strategy also explores (same starts, steps and revisit rule) to
+    choose ``ours`` on, reported apart (``eval/exploration/validation/``); never a test
+    room (``rooms``), a training room or an on-policy room. Empty: none."""
+    room_kinds: dict[str, str] = field(default_factory=dict)
+    """Overrides of a room's kind (``Scenes.room_kind``: procedural, mesh,
+    procedural_house, mesh_house), e.g. ``{my_scan: scan}`` for a user's own meshes;
+    the reports give each kind's figures and the pooled ones."""
 
     @property
     def workers(self) -> int:
         """``jobs`` as a count: ``auto`` is the machine's cores (``os.cpu_count``)."""
         return (os.cpu_count() or 1) if self.jobs == "auto" else self.jobs
+
+    def room_kind(self, name: str, scenes: Scenes) -> str:
+        """Room ``name``'s kind: ``room_kinds``, else ``scenes.room_kind``."""
+        return self.room_kinds.get(name) or scenes.room_kind(name)
 
     def validate(self, key: str) -> None:
         if not self.rooms:
@@ -306,6 +332,20 @@ class Explore:
                                   "compared with; name another model or null")
             if self.ours not in self.strategies:
                 raise ConfigError(f"{key}.ours: {self.ours!r} is not in {key}.strategies")
+        if len(set(self.validation_rooms)) != len(self.validation_rooms):
+            raise ConfigError(f"{key}.validation_rooms: a room is listed twice: "
+                              f"{list(self.validation_rooms)}")
+        for name in self.validation_rooms:
+            if name in self.rooms:
+                raise ConfigError(f"{key}.validation_rooms: {name!r} is also a test room "
+                                  f"({key}.rooms); ours is chosen on rooms it is not tested on")
+        for name, kind in self.room_kinds.items():
+            if name not in (*self.rooms, *self.validation_rooms):
+                raise ConfigError(f"{key}.room_kinds.{name}: not a room of {key}.rooms or "
+                                  f"{key}.validation_rooms")
+            if not kind or kind == "pooled" or not kind.replace("_", "").isalnum():
+                raise ConfigError(f"{key}.room_kinds.{name}: use letters, digits and '_' "
+                                  f"(not 'pooled', the reports' name for all kinds), got {kind!r}")
 
 
 ROUND0 = "r0"
@@ -343,11 +383,32 @@ class Onpolicy:
     jobs: int | Literal["auto"]
     """Worker processes over a room's start views (fork); 1 = in-process; ``auto`` = one
     per core (``workers``). The samples do not depend on it."""
+    aggregate: Literal["balanced", "all"] = "balanced"
+    """How a round's dataset uses the samples (``nbv.learn.mix``). ``balanced``: every
+    class of every split holds as many samples as the rarest allows, ``share`` of them
+    on-policy (the rest is left out; ``train.max_train_samples`` subsets the train
+    split). ``all``: DAgger's aggregate (Ross et al. 2011): every neighbourhood sample
+    and every on-policy sample of rounds 1..r, none left out; ``share`` becomes a
+    sampling weight (each epoch draws its samples with replacement so that every class
+    weighs the same and on-policy samples weigh ``share`` of each class), and
+    ``train.max_train_samples`` is the number of draws an epoch makes, not a cap on
+    the data."""
+    beta: float = 0.0
+    """DAgger's mixing of expert and learner in the rounds after the first: round r's
+    runs let OracleDepth2 decide each step with probability beta_r = beta ** (r - 1)
+    (a seeded draw per step), the learner otherwise. 0 = the learner alone (the first
+    round's policies are ``first_policies``)."""
 
     @property
     def workers(self) -> int:
         """``jobs`` as a count: ``auto`` is the machine's cores (``os.cpu_count``)."""
         return (os.cpu_count() or 1) if self.jobs == "auto" else self.jobs
+
+    def beta_of(self, round_name: str) -> float:
+        """beta_r of a round (``beta``): 0 in the first round (its policies are
+        ``first_policies``), ``beta ** (r - 1)`` in the r-th."""
+        r = list(self.rounds).index(round_name) + 1
+        return 0.0 if r == 1 else float(self.beta) ** (r - 1)
 
     def validate(self, key: str) -> None:
         before = ROUND0  # no rounds ({}): only r0, the paper-recipe models (the ablations)
@@ -377,6 +438,8 @@ class Onpolicy:
                 raise ConfigError(f"{key}.{name}: must be >= 1, got {getattr(self, name)}")
         if not 0 <= self.share <= 1:
             raise ConfigError(f"{key}.share: must be in [0, 1], got {self.share}")
+        if not 0 <= self.beta <= 1:
+            raise ConfigError(f"{key}.beta: must be in [0, 1], got {self.beta}")
 
     def policies(self, round_name: str) -> tuple[str, ...]:
         """The policies of a round: ``first_policies`` in the first, ``model`` after."""
@@ -398,6 +461,7 @@ class Params(DataParams):
         super().validate(key)
         for section, listed in (("dataset.train_rooms", self.dataset.train_rooms),
                                 ("explore.rooms", self.explore.rooms),
+                                ("explore.validation_rooms", self.explore.validation_rooms),
                                 ("evaluate.unseen_rooms", self.evaluate.unseen_rooms or ())):
             for name in listed:
                 if name not in self.rooms:
@@ -410,6 +474,12 @@ class Params(DataParams):
         if both:
             raise ConfigError(f"evaluate.unseen_rooms: {sorted(both)[0]!r} is a training room "
                               "(dataset.train_rooms); unseen rooms never enter the dataset")
+        for section, listed in (("dataset.train_rooms", self.dataset.train_rooms),
+                                ("onpolicy.rooms", self.onpolicy_rooms)):
+            both = set(listed) & set(self.explore.validation_rooms)
+            if both:
+                raise ConfigError(f"explore.validation_rooms: {sorted(both)[0]!r} is also in "
+                                  f"{section}; validation rooms are never trained on")
         check_onpolicy_rooms(self.onpolicy_rooms, self.explore.rooms, self.unseen_rooms,
                              self.dataset.train_rooms)
         for name in self.onpolicy.first_policies:

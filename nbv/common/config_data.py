@@ -166,6 +166,93 @@ class HouseRoom:
     centre: int
 
 
+HOUSE_HEIGHT_LIMITS_M = (2.2, 6.0)
+"""The ceiling heights a procedural house may draw (``scenes.house_generator.height_m``)."""
+HOUSE_ROOMS_LIMITS = (2, 6)
+"""The room counts a procedural house may draw (``scenes.house_generator.rooms``)."""
+
+
+@dataclass(frozen=True)
+class HouseGenerator:
+    """Generator settings shared by all procedural houses (``scenes.house_generator``,
+    ``nbv.scenes.procedural_houses``). The defaults are those of ``params.yaml``."""
+
+    rooms: tuple[int, int] = (2, 6)
+    """Range (inclusive) of rooms per house, over all its storeys (within 2..6)."""
+    side_m: tuple[float, float] = (3.5, 6.0)
+    """Range of a room's sides, metres (a room may be stretched to fill its storey)."""
+    height_m: tuple[float, float] = (2.4, 3.0)
+    """Range of a storey's floor-to-ceiling height, metres (within 2.2..6)."""
+    corridor_m: tuple[float, float] = (1.2, 1.6)
+    """Range of the width of the corridor between two rows of rooms, metres."""
+    two_storey_prob: float = 0.4
+    """Probability of two storeys (joined by a stair) for a house whose storeys is auto."""
+    open_plan_prob: float = 0.25
+    """Probability that a wall between two neighbouring rooms is a wide opening instead of
+    a door or a plain wall (an open-plan space)."""
+    n_furniture: tuple[int, int] = (3, 6)
+    """Range (inclusive) of furniture pieces per room."""
+    wall_thickness_m: float = 0.1
+    clearance_m: float = 0.6
+    """Free space kept around each room's middle (furniture stays out of it)."""
+
+    def validate(self, key: str) -> None:
+        lo, hi = self.rooms
+        if not HOUSE_ROOMS_LIMITS[0] <= lo <= hi <= HOUSE_ROOMS_LIMITS[1]:
+            raise ConfigError(f"{key}.rooms: need {HOUSE_ROOMS_LIMITS[0]} <= min <= max <= "
+                              f"{HOUSE_ROOMS_LIMITS[1]}, got [{lo}, {hi}]")
+        for name in ("side_m", "height_m", "corridor_m"):
+            lo, hi = getattr(self, name)
+            if not 0 < lo <= hi:
+                raise ConfigError(f"{key}.{name}: need 0 < min <= max, got [{lo}, {hi}]")
+        lo, hi = self.height_m
+        if not (HOUSE_HEIGHT_LIMITS_M[0] <= lo and hi <= HOUSE_HEIGHT_LIMITS_M[1]):
+            raise ConfigError(f"{key}.height_m: must lie within {list(HOUSE_HEIGHT_LIMITS_M)} "
+                              f"m, got [{lo}, {hi}]")
+        if self.side_m[0] < 2.5:
+            raise ConfigError(f"{key}.side_m: a room side must be at least 2.5 m (a door, a "
+                              f"stair and the capture clearance), got {self.side_m[0]}")
+        if self.corridor_m[0] < 0.9:
+            raise ConfigError(f"{key}.corridor_m: a corridor must be at least 0.9 m wide, "
+                              f"got {self.corridor_m[0]}")
+        for name in ("two_storey_prob", "open_plan_prob"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ConfigError(f"{key}.{name}: must be in [0, 1], got {getattr(self, name)}")
+        lo, hi = self.n_furniture
+        if not 0 <= lo <= hi:
+            raise ConfigError(f"{key}.n_furniture: need 0 <= min <= max, got [{lo}, {hi}]")
+        _positive(self, key, "wall_thickness_m", "clearance_m")
+
+
+@dataclass(frozen=True)
+class ProceduralHouse:
+    """A seeded procedural house (``scenes.procedural_houses.<name>``): a house generated
+    from ``base.seed`` and its own seed; its rooms are ``scenes.house_rooms`` entries."""
+
+    seed: int
+    storeys: Literal["auto", 1, 2] = "auto"
+    """1 or 2, or drawn from the seed (auto: two with ``two_storey_prob``)."""
+    rooms: int | None = None
+    """Number of rooms (2..6); null draws it from ``scenes.house_generator.rooms``."""
+    count: int = 8
+    """At most this many capture centres (proposed as for a mesh house, centres: auto)."""
+    min_separation_m: float = 2.0
+    """Centres at least this far apart."""
+
+    def validate(self, key: str) -> None:
+        if isinstance(self.storeys, bool):
+            raise ConfigError(f"{key}.storeys: expected one of ['auto', 1, 2], got {self.storeys!r}")
+        if self.rooms is not None and not (HOUSE_ROOMS_LIMITS[0] <= self.rooms
+                                           <= HOUSE_ROOMS_LIMITS[1]):
+            raise ConfigError(f"{key}.rooms: must be in {HOUSE_ROOMS_LIMITS[0]}.."
+                              f"{HOUSE_ROOMS_LIMITS[1]} (or null), got {self.rooms}")
+        if self.storeys == 2 and self.rooms is not None and self.rooms < 2:
+            raise ConfigError(f"{key}.rooms: two storeys need at least 2 rooms")
+        if self.count < 1:
+            raise ConfigError(f"{key}.count: must be >= 1, got {self.count}")
+        _positive(self, key, "min_separation_m")
+
+
 @dataclass(frozen=True)
 class Scenes:
     procedural: Procedural
@@ -173,6 +260,10 @@ class Scenes:
     mesh_rooms: dict[str, MeshRoom]
     houses: dict[str, House] = dataclasses.field(default_factory=dict)
     house_rooms: dict[str, HouseRoom] = dataclasses.field(default_factory=dict)
+    house_generator: HouseGenerator = dataclasses.field(default_factory=HouseGenerator)
+    """Settings of the procedural houses' generator (``nbv.scenes.procedural_houses``)."""
+    procedural_houses: dict[str, ProceduralHouse] = dataclasses.field(default_factory=dict)
+    """Seeded procedural houses, built like ``houses`` (same folder, same house rooms)."""
 
     def validate(self, key: str) -> None:
         kinds = {"procedural_rooms": self.procedural_rooms, "mesh_rooms": self.mesh_rooms,
@@ -183,14 +274,22 @@ class Scenes:
                 if name in seen:
                     raise ConfigError(f"{key}.{kind}.{name}: also defined in {key}.{seen[name]}")
                 seen[name] = kind
-        for name in [*seen, *self.houses]:
+        for name in self.procedural_houses:
+            if name in self.houses:
+                raise ConfigError(f"{key}.procedural_houses.{name}: also defined in "
+                                  f"{key}.houses (a house has one name)")
+            if name in seen:
+                raise ConfigError(f"{key}.procedural_houses.{name}: also the name of a room "
+                                  f"in {key}.{seen[name]}; give the house another name")
+        for name in [*seen, *self.houses, *self.procedural_houses]:
             if not name or not name.replace("_", "").replace("-", "").isalnum():
                 raise ConfigError(f"{key}: room name {name!r}: use letters, digits, '_' "
                                   "and '-' only (names become folder names)")
         for name, entry in self.house_rooms.items():
             where = f"{key}.house_rooms.{name}"
-            if entry.house not in self.houses:
-                raise ConfigError(f"{where}.house: {entry.house!r} is not in {key}.houses")
+            if entry.house not in self.houses and entry.house not in self.procedural_houses:
+                raise ConfigError(f"{where}.house: {entry.house!r} is not in {key}.houses "
+                                  f"or {key}.procedural_houses")
             if entry.centre < 0:
                 raise ConfigError(f"{where}.centre: must be >= 0, got {entry.centre}")
             if name != f"{entry.house}_{entry.centre}":
@@ -205,11 +304,40 @@ class Scenes:
         if name in self.house_rooms:
             return self.house_rooms[name]
         hint = ""
-        if name in self.houses:
+        if name in self.houses or name in self.procedural_houses:
             hint = (f"; {name!r} is a house: list its rooms, scenes.house_rooms entries "
                     f"{name}_0, {name}_1, ... (python -m nbv.app.cli houses {name} prints them)")
         raise ConfigError(f"rooms: {name!r} is defined in none of scenes.procedural_rooms, "
                           f"scenes.mesh_rooms and scenes.house_rooms{hint}")
+
+    def house_is_procedural(self, name: str) -> bool:
+        """True for a house of ``procedural_houses``, False for one of ``houses``;
+        ConfigError naming the key for a name that is neither."""
+        if name in self.procedural_houses:
+            return True
+        if name in self.houses:
+            return False
+        raise ConfigError(f"scenes: {name!r} is in neither scenes.houses nor "
+                          "scenes.procedural_houses")
+
+    def room_kind(self, name: str) -> str:
+        """The kind of room ``name`` (``ROOM_KINDS``; the exploration benchmark reports
+        per kind): ``procedural`` (``procedural_rooms``), ``mesh`` (``mesh_rooms``), and
+        for ``house_rooms`` ``procedural_house`` when its house is a procedural house,
+        ``mesh_house`` when it is a mesh of ``houses``. ConfigError for an undefined room."""
+        if name in self.procedural_rooms:
+            return "procedural"
+        if name in self.mesh_rooms:
+            return "mesh"
+        if name in self.house_rooms:
+            procedural = self.house_is_procedural(self.house_rooms[name].house)
+            return "procedural_house" if procedural else "mesh_house"
+        self.room(name)  # raises, naming where a room is defined
+        raise AssertionError(name)
+
+
+ROOM_KINDS = ("procedural", "mesh", "procedural_house", "mesh_house")
+"""The kinds ``Scenes.room_kind`` gives, in the order the exploration reports list them."""
 
 
 @dataclass(frozen=True)

@@ -21,11 +21,19 @@ MODEL_INPUTS: dict[str, tuple[str, ...]] = {
     "MLP4D": ("utility4",),
     "MLP5D": ("depth", "utility4"),
     "MLP2DScaled": ("scaled_depth", "utility"),
+    "CNN5DVisits": ("depth", "utility4", "visits"),
 }
 """Channel recipes: the per-sample arrays each model reads, in order; ``utility4``
-is the utility input cut into its four partitions (up, down, left, right)."""
+is the utility input cut into its four partitions (up, down, left, right); ``visits``
+is one channel holding, in each direction's partition, whether the view that move
+leads to was visited (``nbv.learn.inputs.visit_bits``; docs/method.md section 9)."""
+
+VARIANT_MODELS: tuple[str, ...] = ("CNN5DVisits",)
+"""Models of ours, not of the paper's ablation: CNN5D with the visited views as a sixth
+channel. Opt-in: name one in ``train.models`` / ``onpolicy.model`` / ``explore.strategies``."""
 
 MODELS: tuple[str, ...] = tuple(MODEL_INPUTS)
+PAPER_MODELS: tuple[str, ...] = tuple(m for m in MODELS if m not in VARIANT_MODELS)
 CNN_MODELS: tuple[str, ...] = tuple(m for m in MODELS if m.startswith("CNN"))
 MLP_MODELS: tuple[str, ...] = tuple(m for m in MODELS if m.startswith("MLP"))
 

@@ -1,19 +1,25 @@
 """The exploration benchmark's numbers: the per-strategy diagnostics, the ``quality``
 section (the best learned strategy against the oracle, BaseGain and the paper-recipe
-CNN5D, with paired standard errors), the metrics, the decision timings and the findings
-of docs/method.md section 10 as verdicts. The files that carry them are written by
-``nbv.explore.report``.
+CNN5D, with paired standard errors), the choice of ours (named, on the validation rooms
+or on the test rooms), the metrics (also per room kind and pooled), the validation
+rooms' metrics, the decision timings and the findings of docs/method.md section 10 as
+verdicts. The files that carry them are written by ``nbv.explore.report``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from nbv.common.names import HANDCRAFTED_STRATEGIES, MODEL_INPUTS, is_learned, split_round
+from nbv.common.names import HANDCRAFTED_STRATEGIES, PAPER_MODELS, is_learned, split_round
 from nbv.explore.simulate import (
+    POOLED,
     Episode,
+    PairedDifference,
     StrategySummary,
+    kind_rooms,
+    paired_by_kind,
     paired_difference,
+    summarise_by_kind,
 )
 
 # The paper's Table 3 (seconds per decision, desktop Core i7, utility map included).
@@ -47,28 +53,62 @@ def diagnostics(s: StrategySummary) -> dict:
             "all_zero_share": _r(s.all_zero_share)}
 
 
-def pick_ours(summaries: dict[str, StrategySummary], ours: str | None) -> tuple[str | None, str]:
+def ours_candidates(summaries: dict[str, StrategySummary]) -> list[str]:
+    """The models ours may be chosen from: the learned models other than CNN5D that
+    ran, in ``explore.strategies`` order."""
+    return [n for n in summaries if is_learned(n) and n != BASELINE]
+
+
+def pick_ours(summaries: dict[str, StrategySummary], ours: str | None,
+              validation: dict[str, StrategySummary] | None = None) -> tuple[str | None, str]:
     """(our model, how it was chosen): ``explore.ours`` when set (even when it was
-    skipped), else the on-policy model (``<model>@<round>``) with the highest mean final
-    coverage, else the learned model other than CNN5D with the highest (ties: the first
-    in ``explore.strategies`` order); None when there is none."""
+    skipped); else, with ``validation`` (the summaries of the validation rooms' runs),
+    the learned model other than CNN5D with the highest mean AUC on them, the test
+    rooms' ``summaries`` unread; else the on-policy model (``<model>@<round>``) with the
+    highest mean final coverage, else the learned model other than CNN5D with the
+    highest (ties: the first in ``explore.strategies`` order); None when there is none."""
     if ours is not None:
         return ours, "explore.ours"
+    if validation:
+        learned = ours_candidates(validation)
+        if not learned:
+            return None, "no learned model other than CNN5D ran on the validation rooms"
+        return (max(learned, key=lambda n: validation[n].auc_mean),
+                "best mean AUC on the validation rooms of the learned models other than "
+                "CNN5D (explore.ours: null)")
     onpolicy = [n for n in summaries if is_learned(n) and split_round(n)[1] is not None]
     if onpolicy:
         return (max(onpolicy, key=lambda n: summaries[n].final_mean),
                 "best mean final coverage of the on-policy models (explore.ours: null)")
-    learned = [n for n in summaries if is_learned(n) and n != BASELINE]
+    learned = ours_candidates(summaries)
     if not learned:
         return None, "no learned model other than CNN5D ran"
     return (max(learned, key=lambda n: summaries[n].final_mean),
             "best mean final coverage of the learned models other than CNN5D (explore.ours: null)")
 
 
+def chosen_on(ours: str | None, validation: dict | None) -> str:
+    """``quality.ours_chosen_on``: ``named`` (``explore.ours``), ``validation`` (the
+    validation rooms' runs) or ``test`` (the runs ours is then compared on)."""
+    return "named" if ours is not None else ("validation" if validation else "test")
+
+
+def _kind_counts(rooms, kinds: dict[str, str] | None) -> dict[str, int]:
+    """{kind: how many of ``rooms`` are of it}, kinds in the order they first occur."""
+    out: dict[str, int] = {}
+    for r in rooms if kinds is not None else ():
+        out[kinds[r]] = out.get(kinds[r], 0) + 1
+    return out
+
+
 def quality(summaries: dict[str, StrategySummary], episodes: list[Episode], ours: str | None,
-            context: dict) -> dict:
-    """The ``quality`` section of ``metrics.json`` (issue 9's benchmark; docs/exploration.md):
-    figures of strategies that did not run are null."""
+            context: dict, validation: dict[str, StrategySummary] | None = None,
+            kinds: dict[str, str] | None = None) -> dict:
+    """The ``quality`` section of ``metrics.json`` (issue 9's benchmark; docs/exploration.md),
+    on the test rooms' runs (``summaries``, ``episodes``); ours is chosen by ``pick_ours``
+    (on ``validation``, the validation rooms' summaries, when given and not empty).
+    ``kinds``: room -> kind, for the test rooms' count per kind. Figures of strategies
+    that did not run are null."""
     S = summaries
 
     def final(name):
@@ -77,8 +117,14 @@ def quality(summaries: dict[str, StrategySummary], episodes: list[Episode], ours
     learned = [n for n in S if is_learned(n)]
     best = max(learned, key=lambda n: S[n].final_mean) if learned else None
     od2 = final("OracleDepth2")
-    name, why = pick_ours(S, ours)
-    pd = paired_difference(episodes, name, BASELINE) if name in S and BASELINE in S else None
+    name, why = pick_ours(S, ours, validation)
+
+    def paired(b):
+        return paired_difference(episodes, name, b) if name in S and b in S else None
+
+    pd = paired(BASELINE)
+    pd_od2, pd_count = paired("OracleDepth2"), paired("Count")
+    rooms = list(context.get("rooms", ()))
     return {
         "runs_per_strategy": context["runs_per_strategy"],
         "od2_final": _r(od2),
@@ -101,23 +147,98 @@ def quality(summaries: dict[str, StrategySummary], episodes: list[Episode], ours
         "paired_se_auc_rooms": _r(pd.auc_se_rooms) if pd else None,
         "ours_chosen_by": why,
         "revisits": context.get("revisits", "allow"),
+        "ours_chosen_on": chosen_on(ours, validation),
+        "ours_median_ms": _r(S[name].median_ms, 4) if name in S else None,
+        "od2_auc": _r(S["OracleDepth2"].auc_mean) if "OracleDepth2" in S else None,
+        "count_auc": _r(S["Count"].auc_mean) if "Count" in S else None,
+        "ours_minus_od2_auc": _r(pd_od2.auc_mean) if pd_od2 else None,
+        "ours_minus_od2_auc_se": _r(pd_od2.auc_se_rooms) if pd_od2 else None,
+        "ours_minus_count_auc": _r(pd_count.auc_mean) if pd_count else None,
+        "ours_minus_count_auc_se": _r(pd_count.auc_se_rooms) if pd_count else None,
+        "test_rooms": len(rooms),
+        "validation_rooms": len(context.get("validation_rooms", ())),
+        "room_kinds": _kind_counts(rooms, kinds),
     }
+
+
+def _figures(s: StrategySummary) -> dict:
+    return {"final_mean": round(s.final_mean, 6), "final_std": round(s.final_std, 6),
+            "auc_mean": round(s.auc_mean, 6), "auc_std": round(s.auc_std, 6), "runs": s.runs}
 
 
 def metrics(summaries: dict[str, StrategySummary], skipped: dict[str, str],
-            context: dict, quality_section: dict | None = None) -> dict:
+            context: dict, quality_section: dict | None = None,
+            kind_section: dict | None = None) -> dict:
     """``metrics.json``: per strategy final coverage and AUC (mean, std), runs,
-    fallbacks and the diagnostics; the ``quality`` section; the skipped strategies;
-    the runs' rooms, starts, steps and revisit rule."""
+    fallbacks and the diagnostics; the ``quality`` section; the per-kind figures
+    (``kind_metrics``: ``by_kind`` and ``paired``); the skipped strategies; the runs'
+    rooms, starts, steps and revisit rule."""
     return {
         **context,
-        "strategies": {n: {"final_mean": round(s.final_mean, 6), "final_std": round(s.final_std, 6),
-                           "auc_mean": round(s.auc_mean, 6), "auc_std": round(s.auc_std, 6),
-                           "runs": s.runs, "fallbacks": s.fallbacks, **diagnostics(s)}
+        "strategies": {n: {**_figures(s), "fallbacks": s.fallbacks, **diagnostics(s)}
                        for n, s in summaries.items()},
         **({"quality": quality_section} if quality_section is not None else {}),
+        **(kind_section or {}),
         "skipped": sorted(skipped),  # names; the reasons are in findings.md and timing.md
     }
+
+
+def by_kind_metrics(by_kind: dict[str, dict[str, StrategySummary]],
+                    rooms: dict[str, list[str]]) -> dict:
+    """{kind (then ``pooled``): {rooms, strategies: {name: final and AUC mean and std,
+    runs}}} of ``summarise_by_kind`` and ``kind_rooms``."""
+    return {k: {"rooms": rooms[k], "strategies": {n: _figures(s) for n, s in S.items()}}
+            for k, S in by_kind.items()}
+
+
+def paired_json(d: PairedDifference) -> dict:
+    """One paired difference (``PairedDifference``) for ``metrics.json``."""
+    return {"runs": d.n, "rooms": d.rooms, "final_mean": _r(d.final_mean),
+            "final_se": _r(d.final_se), "final_se_rooms": _r(d.final_se_rooms),
+            "auc_mean": _r(d.auc_mean), "auc_se": _r(d.auc_se),
+            "auc_se_rooms": _r(d.auc_se_rooms)}
+
+
+def kind_metrics(episodes: list[Episode], summaries: dict[str, StrategySummary],
+                 kinds: dict[str, str] | None, ours: str | None,
+                 tie_break: str = "first") -> dict:
+    """The per-kind part of ``metrics.json``: ``by_kind`` (``by_kind_metrics``) and
+    ``paired``: {kind (then ``pooled``): {a: {b: ``paired_json``}}} for the pairs of
+    ``paired_pairs`` (each learned model against CNN5D and every hand-made strategy
+    that ran)."""
+    by_kind = summarise_by_kind(episodes, list(summaries), kinds, tie_break)
+    paired: dict[str, dict] = {}
+    for k, diffs in paired_by_kind(episodes, paired_pairs(summaries, ours), kinds).items():
+        paired[k] = {}
+        for (a, b), d in diffs.items():
+            paired[k].setdefault(a, {})[b] = paired_json(d)
+    return {"by_kind": by_kind_metrics(by_kind, kind_rooms(episodes, kinds)), "paired": paired}
+
+
+def validation_metrics(episodes: list[Episode], order, kinds: dict[str, str] | None,
+                       context: dict, q: dict, tie_break: str = "first") -> dict:
+    """``validation/metrics.json``: the validation rooms' runs per strategy (final and
+    AUC, per kind and pooled), the candidates for ours ranked by mean AUC on them, and
+    the choice (``q``: the test report's ``quality``). Without validation runs: the
+    note that there are none and how ours was chosen instead."""
+    rooms = list(context.get("validation_rooms", ()))
+    head = {"validation_rooms": rooms, "ours": q["ours"], "ours_chosen_on": q["ours_chosen_on"],
+            "ours_chosen_by": q["ours_chosen_by"]}
+    if not episodes:
+        how = "named" if q["ours_chosen_on"] == "named" else "chosen on the test rooms"
+        return {**head, "note": "no validation rooms (explore.validation_rooms is empty): "
+                                f"ours is {how}"}
+    by_kind = summarise_by_kind(episodes, order, kinds, tie_break)
+    pooled = by_kind[POOLED]
+    ranked = sorted(ours_candidates(pooled), key=lambda n: -pooled[n].auc_mean)  # stable: ties
+    return {**head,
+            **{k: context[k] for k in ("starts", "steps", "revisits", "seed") if k in context},
+            "runs_per_strategy": len(rooms) * len(context.get("starts", ())),
+            "room_kinds": {r: kinds[r] for r in rooms} if kinds is not None else {},
+            "strategies": {n: _figures(s) for n, s in pooled.items()},
+            "by_kind": by_kind_metrics(by_kind, kind_rooms(episodes, kinds)),
+            "ranking": [{"model": n, "auc_mean": round(pooled[n].auc_mean, 6),
+                         "final_mean": round(pooled[n].final_mean, 6)} for n in ranked]}
 
 
 def timing(summaries: dict[str, StrategySummary]) -> dict:
@@ -216,7 +337,7 @@ def findings(summaries: dict[str, StrategySummary], skipped: dict[str, str], cfg
             + (f"; {_missing(S, ('CNN2D', 'CNN5D'), skipped)}" if len(cnns) < 2 else "")))
 
     claim = "CNNDepth is the worst learned strategy"
-    learned = [n for n in S if n in MODEL_INPUTS]  # the paper's claim: its recipe's models
+    learned = [n for n in S if n in PAPER_MODELS]  # the paper's claim: its recipe's models
     if "CNNDepth" not in S or len(learned) < 2:
         out.append(Finding(claim, "not tested",
                            _missing(S, ("CNNDepth",), skipped) or "needs a second trained model"))

@@ -32,6 +32,7 @@ A policy is named as the files store it: a strategy by its name, a model by
 
 from __future__ import annotations
 
+import copy
 import shutil
 import zlib
 from dataclasses import replace
@@ -46,7 +47,8 @@ from nbv.common.names import DIRECTIONS, MODELS
 from nbv.common.runner import map_chunks
 from nbv.explore.room import ExploreRoom, load_room
 from nbv.explore.simulate import Simulator, check_start, check_utility_map, label_agreement, run_episode
-from nbv.explore.strategies import OracleDepth, Strategy, build_strategies
+from nbv.explore.strategies import OracleDepth, Strategy, build_strategies, run_seed
+from nbv.explore.values import move_values
 from nbv.history.oracle import label_from_gains
 from nbv.history.samples import room_seed
 from nbv.history.utility import utility_input, utility_map
@@ -54,28 +56,70 @@ from nbv.learn.onpolicyfile import (
     ONPOLICY_FILE,
     ONPOLICY_KEYS,
     ROUNDS_FILE,
+    VALUE_KEYS,
     onpolicy_schema,
     read_rounds,
     write_onpolicy,
 )
+
+ONPOLICY_IMPLIED = {"aggregate": "balanced", "beta": 0.0}
+"""The ``onpolicy`` keys a file's ``params_hash`` leaves out at these values (the files of
+the versions before they were parameters stay byte for byte)."""
 
 
 def _crc(name: str) -> int:
     return zlib.crc32(name.encode())
 
 
-def round_starts(n_views: int, n_starts: int, seed: int, room: str, round_name: str) -> np.ndarray:
-    """Sorted int64 start views of a room in a round (module docstring)."""
+def round_starts(n_views: int, n_starts: int, seed: int, room: str, round_name: str,
+                 train_seed: int = 0) -> np.ndarray:
+    """Sorted int64 start views of a room in a round (module docstring); a training
+    replicate ``train_seed`` > 0 (``train.seed``) adds itself to the entropy, so every
+    replicate's runs, the expert's included, start elsewhere."""
     if n_starts > n_views:
         raise ConfigError(f"onpolicy.starts: {n_starts} start views, but the sphere has "
                           f"only {n_views}")
-    rng = np.random.default_rng([seed, _crc("onpolicy/starts"), _crc(room), _crc(round_name)])
+    entropy = [seed, _crc("onpolicy/starts"), _crc(room), _crc(round_name)]
+    rng = np.random.default_rng(entropy + ([int(train_seed)] if train_seed else []))
     return np.sort(rng.choice(n_views, size=n_starts, replace=False)).astype(np.int64)
 
 
-def policy_label(name: str, models_round: str) -> str:
-    """A policy as the files name it: ``<model>@<round>`` for a model, else its name."""
-    return f"{name}@{models_round}" if name in MODELS else name
+def policy_label(name: str, models_round: str, beta: float = 0.0) -> str:
+    """A policy as the files name it: ``<model>@<round>`` for a model, else its name;
+    ``<model>@<round>+OracleDepth2@<beta>`` for a model mixed with the expert."""
+    label = f"{name}@{models_round}" if name in MODELS else name
+    return f"{label}+{EXPERT}@{beta:g}" if beta > 0 else label
+
+
+EXPERT = "OracleDepth2"
+"""The expert a round with beta > 0 mixes into the learner's runs (``onpolicy.beta``)."""
+
+
+class Mixture(Strategy):
+    """DAgger's mixed policy (``onpolicy.beta``): at each decision the expert decides with
+    probability ``beta``, the learner otherwise, by a draw from
+    ``default_rng(run_seed(seed, room, start, 'beta-mixture'))`` (one draw per decision,
+    so a run is a function of its seed). The scores are the chosen policy's; the
+    decision's label is OracleDepth2's as in every run."""
+
+    def __init__(self, learner: Strategy, expert: Strategy, beta: float, name: str):
+        self.learner, self.expert, self.beta, self.name = learner, expert, float(beta), name
+        self.uses_utility_map = learner.uses_utility_map
+        self.expert_decisions = 0
+
+    def reset(self, room, start, seed):
+        super().reset(room, start, seed)
+        self.learner.reset(room, start, seed)
+        self.expert.reset(room, start, seed)
+        self.rng = np.random.default_rng(run_seed(seed, room.name, start, "beta-mixture"))
+        self.expert_decisions = 0
+
+    def scores(self, view, state):
+        self.learner.visited = self.expert.visited = self.visited  # the run's (run_episode)
+        if self.rng.random() < self.beta:
+            self.expert_decisions += 1
+            return self.expert.scores(view, state)
+        return self.learner.scores(view, state)
 
 
 def state_rng(seed: int, room: str, start: int, step: int, policy: str) -> np.random.Generator:
@@ -112,7 +156,11 @@ def _collect_start(shared: dict, start: int) -> tuple[dict[str, list], list[dict
     """The new states of every policy's run from ``start`` (rows) and per-policy counts."""
     room: ExploreRoom = shared["room"]
     oracle = OracleDepth(shared["lookahead"])  # the runs' labeller (reset by each run)
-    rows: dict[str, list] = {k: [] for k in _ROW_KEYS}
+    horizon = shared["value_horizon"]
+    if horizon:  # the value rollouts' expert, apart from the labeller
+        valuer = OracleDepth(shared["lookahead"])
+        valuer.reset(room, start, shared["seed"])
+    rows: dict[str, list] = {k: [] for k in (*_ROW_KEYS, *(VALUE_KEYS if horizon else ()))}
     seen: dict[tuple[int, bytes], int] = {}
     stats = []
     last = None
@@ -137,6 +185,9 @@ def _collect_start(shared: dict, start: int) -> tuple[dict[str, list], list[dict
                                ("n_visited", int(sim.visited.sum())), ("policy", pi),
                                ("start", start), ("step", t), ("action", action), *lab.items()):
                     rows[k].append(val)
+                if horizon:
+                    rows["values"].append(move_values(room, sim, v, horizon, valuer,
+                                                      shared["revisits"]))
                 new += 1
                 last = (v, sim.state.copy())
         agrees, informative = label_agreement(ep.od2_gains[1:], ep.choice[1:],
@@ -151,15 +202,17 @@ def _collect_start(shared: dict, start: int) -> tuple[dict[str, list], list[dict
 
 def collect_room(room: ExploreRoom, policies: list[Strategy], names: list[str], starts,
                  steps: int, seed: int, tie_break: str, jobs: int = 1,
-                 progress: bool = False, revisits: str = "allow", lookahead: int = 2
-                 ) -> tuple[dict[str, np.ndarray], dict]:
+                 progress: bool = False, revisits: str = "allow", lookahead: int = 2,
+                 value_horizon: int = 0) -> tuple[dict[str, np.ndarray], dict]:
     """Every state the policies decide in from ``starts`` under the revisit rule
     ``revisits`` (module docstring): the arrays of an on-policy samples file and a
     summary (per policy: decisions, the share of moves onto a visited view, the
     on-policy accuracy: the share of informative decisions whose own choice was the
     OracleDepth2 label, ``nbv.explore.simulate.label_agreement``; states kept). ``lookahead``:
     K of the labels (``samples.lookahead``; the paper's OracleDepth2 = 2): the states'
-    gains are OracleDepthK's, and so is the agreement."""
+    gains are OracleDepthK's, and so is the agreement. ``value_horizon`` H > 0
+    (``train.value_horizon``): each state also gets its four moves' H-move values
+    (``nbv.explore.values``, the array ``values``)."""
     from tqdm import tqdm
 
     for s in starts:
@@ -167,11 +220,12 @@ def collect_room(room: ExploreRoom, policies: list[Strategy], names: list[str], 
     starts = [int(s) for s in starts]
     shared = {"room": room, "policies": policies, "names": names, "steps": steps,
               "seed": seed, "tie_break": tie_break, "revisits": revisits,
-              "lookahead": int(lookahead)}
+              "lookahead": int(lookahead), "value_horizon": int(value_horizon)}
     with tqdm(total=len(starts), desc=f"on-policy {room.name}", unit="start",
               disable=not progress, mininterval=1.0) as bar:
         parts = map_chunks(_collect_start, shared, starts, jobs, progress=lambda i: bar.update(1))
-    rows: dict[str, list] = {k: [] for k in _ROW_KEYS}
+    keys = (*_ROW_KEYS, *(VALUE_KEYS if value_horizon else ()))
+    rows: dict[str, list] = {k: [] for k in keys}
     seen: set[tuple[int, bytes]] = set()
     duplicates = 0
     for part, _ in parts:
@@ -181,7 +235,7 @@ def collect_room(room: ExploreRoom, policies: list[Strategy], names: list[str], 
                 duplicates += 1
                 continue
             seen.add(key)
-            for k in _ROW_KEYS:
+            for k in keys:
                 rows[k].append(part[k][i])
     n_views = room.n_views
     arrays = {}
@@ -191,6 +245,8 @@ def collect_room(room: ExploreRoom, policies: list[Strategy], names: list[str], 
     for k, fld in onpolicy_schema(settings, n_views).items():
         if k in ONPOLICY_KEYS:
             arrays[k] = np.asarray(rows[k], dtype=fld.dtype).reshape((-1,) + fld.shape)
+    if value_horizon:
+        arrays["values"] = np.asarray(rows["values"], np.float32).reshape(-1, 4)
     arrays.update(depth=room.depth_input, scaled_depth=room.scaled_depth_input)
     per_policy = {}
     for pi, name in enumerate(names):
@@ -253,28 +309,44 @@ def collect_round(round_name: str, previous_dir: str | Path, models_dir: str | P
         name, why = next(iter(skipped.items()))
         key = "onpolicy.first_policies" if models_round == ROUND0 else "onpolicy.model"
         raise ConfigError(f"{key}: {name} cannot run: {why}")
-    labels = [policy_label(n, models_round) for n in names]
+    beta = cfg.beta_of(round_name)
+    if beta > 0:  # DAgger's mixture: the expert decides a step with probability beta
+        expert = build_strategies([EXPERT], params.explore, models_dir)[0][0]
+        strategies = [Mixture(s, copy.deepcopy(expert), beta, policy_label(n, models_round, beta))
+                      for s, n in zip(strategies, names)]
+    labels = [policy_label(n, models_round, beta) for n in names]
     out_dir = Path(out_dir)
     for r in before:
         shutil.copytree(Path(previous_dir) / r, out_dir / r)
+    train_seed, horizon = params.train.seed, params.train.value_horizon
     files, summary = {}, {"round": round_name, "policies": labels, "seed": base.seed,
                           "steps": cfg.steps, "revisits": cfg.revisits, "rooms": {}}
+    if beta > 0:
+        summary["beta"] = beta
+    if train_seed:
+        summary["train_seed"] = train_seed
+    if horizon:
+        summary["value_horizon"] = horizon
     for room_name in rooms:
         room = load_room(room_name, Path(scenes_dir) / room_name, Path(renders_dir) / room_name,
                          Path(samples_dir) / room_name, base, params.samples, cfg.workers,
                          progress=progress)
-        starts = round_starts(room.n_views, cfg.starts, base.seed, room_name, round_name)
+        starts = round_starts(room.n_views, cfg.starts, base.seed, room_name, round_name,
+                              train_seed)
         arrays, s = collect_room(room, strategies, labels, starts, cfg.steps, base.seed,
                                  params.samples.tie_break, cfg.workers, progress, cfg.revisits,
-                                 params.samples.lookahead)
+                                 params.samples.lookahead, horizon)
         rel = f"{round_name}/{room_name}/{ONPOLICY_FILE}"
         write_onpolicy(out_dir / rel, arrays, {
             "room": room_name, "round": round_name, "policies": labels, "seed": base.seed,
             "steps": cfg.steps, "revisits": cfg.revisits, "n_views": room.n_views,
             "depth_max_m": base.depth_max_m,
             "tie_break": params.samples.tie_break,
-            # onpolicy.jobs hashed as 1: it changes where the runs compute, not the samples
-            "params_hash": section_hash(replace(cfg, jobs=1)) + section_hash(base),
+            **({"value_horizon": horizon} if horizon else {}),
+            # onpolicy.jobs hashed as 1 and aggregate left out: neither changes the samples
+            "params_hash": section_hash(replace(cfg, jobs=1, aggregate="balanced"),
+                                        ONPOLICY_IMPLIED)
+            + section_hash(base),
             **design.recorded(data_settings)})
         files[room_name] = rel
         summary["rooms"][room_name] = s

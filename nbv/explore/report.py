@@ -26,8 +26,16 @@ file                     content
                          numbers; the revisit, cycle and on-policy diagnostics; paired
                          differences between strategies; the quality figures
 ``metrics.json``         per strategy final coverage, AUC and the diagnostics
-                         (``dvc metrics``), the ``quality`` section and the names of the
-                         skipped strategies
+                         (``dvc metrics``), the ``quality`` section, the figures per room
+                         kind and pooled (``by_kind``) and the names of the skipped
+                         strategies
+``paired.json``          every paired difference of a learned model with CNN5D and with
+                         each hand-made strategy, per kind and pooled (runs, rooms, mean,
+                         per-run and room-clustered SE of final coverage and AUC); apart
+                         from ``metrics.json`` so that ``dvc exp show`` stays readable
+``validation/``          ``metrics.json`` and ``table.md``: the validation rooms' runs
+                         per kind and pooled, ours ranked and chosen on them (a note
+                         when ``explore.validation_rooms`` is empty)
 =======================  ==================================================================
 """
 
@@ -46,18 +54,26 @@ from nbv.explore.analysis import (
     PAPER_SECONDS,
     early_coverage,
     findings,
+    kind_metrics,
     metrics,
     paired_pairs,
     quality,
     timing,
+    validation_metrics,
 )
 from nbv.explore.simulate import (
+    POOLED,
     Episode,
+    PairedDifference,
     StrategySummary,
     Trajectories,
     direction_name,
+    kind_rooms,
     label_agreement,
+    paired_by_kind,
     paired_difference,
+    summarise,
+    summarise_by_kind,
 )
 from nbv.history.oracle import label_from_gains
 
@@ -234,23 +250,65 @@ def paired_md(episodes: list[Episode], pairs) -> list[str]:
              "|---|---:|---:|---:|---|"]
     for a, b in pairs:
         d = paired_difference(episodes, a, b)
-        if d is None:
+        if d is not None:
+            lines.append(f"| {a} - {b} | {_paired_cells(d)} |")
+    return lines
+
+
+def _paired_cells(d: PairedDifference) -> str:
+    """The cells "runs (rooms) | final | AUC | beyond 2 SE" of one paired difference."""
+    cells, beyond = [], []
+    for what, m, se, se_rooms in (("final", d.final_mean, d.final_se, d.final_se_rooms),
+                                  ("AUC", d.auc_mean, d.auc_se, d.auc_se_rooms)):
+        cells.append(_pm(m, se) + (f" ({se_rooms:.3f})" if se_rooms is not None else ""))
+        errors = [x for x in (se, se_rooms) if x is not None]
+        if _beyond(m, max(errors) if errors else None):
+            beyond.append(what)
+    return f"{d.n} ({d.rooms}) | {cells[0]} | {cells[1]} | {', '.join(beyond) or 'no'}"
+
+
+def kinds_md(by_kind: dict[str, dict[str, StrategySummary]], rooms: dict[str, list[str]],
+             title: str = "## Per room kind") -> list[str]:
+    """The per-kind table: each strategy's mean final coverage and AUC in the rooms of
+    each kind and pooled (``summarise_by_kind``), best pooled final first."""
+    kinds = list(by_kind)
+    pooled = by_kind[POOLED]
+    lines = [title, "",
+             "Mean final coverage / mean AUC over the runs in the rooms of each kind "
+             "(`Scenes.room_kind`, `explore.room_kinds`), and pooled over every run: "
+             + "; ".join(f"{k}: {', '.join(rooms[k])}" for k in kinds if k != POOLED) + ".", "",
+             "| strategy | " + " | ".join(f"{k} final | {k} AUC" for k in kinds) + " |",
+             "|---|" + "---:|---:|" * len(kinds)]
+    for n in sorted(pooled, key=lambda n: -pooled[n].final_mean):
+        cells = []
+        for k in kinds:
+            s = by_kind[k].get(n)
+            cells += ["-", "-"] if s is None else [f"{s.final_mean:.3f}", f"{s.auc_mean:.3f}"]
+        lines.append(f"| {n} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def paired_kinds_md(diffs: dict[str, dict[tuple[str, str], PairedDifference]]) -> list[str]:
+    """The paired differences of ``paired_by_kind`` in the rooms of each kind (the
+    pooled ones are the "Paired differences" table)."""
+    lines = ["## Paired differences per room kind", "",
+             "As in \"Paired differences\", over the runs in the rooms of one kind (the "
+             "room-clustered standard error needs two rooms of the kind).", "",
+             "| kind | a - b | runs (rooms) | final coverage | AUC | beyond 2 SE |",
+             "|---|---|---:|---:|---:|---|"]
+    for k, pairs in diffs.items():
+        if k == POOLED:
             continue
-        cells, beyond = [], []
-        for what, m, se, se_rooms in (("final", d.final_mean, d.final_se, d.final_se_rooms),
-                                      ("AUC", d.auc_mean, d.auc_se, d.auc_se_rooms)):
-            cells.append(_pm(m, se) + (f" ({se_rooms:.3f})" if se_rooms is not None else ""))
-            errors = [x for x in (se, se_rooms) if x is not None]
-            if _beyond(m, max(errors) if errors else None):
-                beyond.append(what)
-        lines.append(f"| {a} - {b} | {d.n} ({d.rooms}) | {cells[0]} | {cells[1]} "
-                     f"| {', '.join(beyond) or 'no'} |")
+        for (a, b), d in pairs.items():
+            lines.append(f"| {k} | {a} - {b} | {_paired_cells(d)} |")
     return lines
 
 
 def quality_md(q: dict) -> list[str]:
     """The ``quality`` section of ``metrics.json`` as a list."""
     def f(v):
+        if isinstance(v, dict):
+            return ", ".join(f"{k} {x}" for k, x in v.items()) or "-"
         return "-" if v is None else (f"{v:.3f}" if isinstance(v, float) else str(v))
 
     return ["## Quality (metrics.json `quality`)", "",
@@ -263,9 +321,12 @@ def quality_md(q: dict) -> list[str]:
 
 def findings_md(summaries: dict[str, StrategySummary], skipped: dict[str, str], cfg,
                 context: dict, episodes: list[Episode] | None = None,
-                quality_section: dict | None = None) -> str:
+                quality_section: dict | None = None,
+                kinds: dict[str, str] | None = None) -> str:
     """``findings.md``: the verdicts, then the table they come from, the diagnostics,
-    the paired differences and the quality figures (the last two need ``episodes``)."""
+    the paired differences and the quality figures (the last two need ``episodes``);
+    with ``kinds`` (room -> kind) and ``episodes`` also the per-kind table and, with
+    two kinds or more, the paired differences per kind."""
     k = cfg.early_step
     rule = context.get("revisits", "allow")
     how = ("the paper's protocol: the best-scored existing move" if rule == "allow" else
@@ -274,7 +335,10 @@ def findings_md(summaries: dict[str, StrategySummary], skipped: dict[str, str], 
              f"Rooms {', '.join(context['rooms'])} (held out from training), starts "
              f"{', '.join(map(str, context['starts']))}, {context['steps']} moves per run, "
              f"{context['runs_per_strategy']} runs per strategy, revisits: {rule} ({how}). "
-             "Coverage = |occupied ∩ dome| / "
+             + (f"Validation rooms {', '.join(context['validation_rooms'])}: the same runs, "
+                f"reported in {VALIDATION_DIR}/ (table.md, metrics.json). "
+                if context.get("validation_rooms") else "")
+             + "Coverage = |occupied ∩ dome| / "
              "|dome| after the start view and after every move; final = after the last move; "
              "AUC = mean coverage over the steps 0..steps. \"A beats B\": A's mean final "
              "coverage and mean AUC are both higher (one of the two: partly).", "",
@@ -290,7 +354,14 @@ def findings_md(summaries: dict[str, StrategySummary], skipped: dict[str, str], 
     lines += ["", *diagnostics_md(summaries)]
     if episodes is not None:
         ours = quality_section["ours"] if quality_section else None
-        lines += ["", *paired_md(episodes, paired_pairs(summaries, ours))]
+        pairs = paired_pairs(summaries, ours)
+        lines += ["", *paired_md(episodes, pairs)]
+        if kinds is not None:
+            by_kind = summarise_by_kind(episodes, list(summaries), kinds,
+                                        context.get("tie_break", "first"))
+            lines += ["", *kinds_md(by_kind, kind_rooms(episodes, kinds))]
+            if len(by_kind) > 2:  # two kinds and the pooled figures
+                lines += ["", *paired_kinds_md(paired_by_kind(episodes, pairs, kinds))]
     if quality_section is not None:
         lines += ["", *quality_md(quality_section)]
     if skipped:
@@ -391,14 +462,43 @@ def trajectories_png(path: Path, traj: Trajectories, order) -> None:
     save_png(fig, path)
 
 
+VALIDATION_DIR = "validation"
+"""The validation rooms' report, a folder of the output folder (always written)."""
+
+
+def validation_md(m: dict, by_kind: dict[str, dict[str, StrategySummary]] | None,
+                  rooms: dict[str, list[str]] | None) -> str:
+    """``validation/table.md``: how ours was chosen, the candidates ranked by mean AUC
+    on the validation rooms and the per-kind table (``validation_metrics``' ``m``)."""
+    lines = ["# Exploration on the validation rooms", ""]
+    if not m["validation_rooms"]:
+        return "\n".join([*lines, m["note"] + f": {m['ours'] or 'none'} "
+                           f"({m['ours_chosen_by']}).", ""])
+    lines += [f"Rooms {', '.join(m['validation_rooms'])} (never trained on, not test rooms), "
+              f"{m['runs_per_strategy']} runs per strategy, the test rooms' starts, steps and "
+              f"revisit rule ({m.get('revisits', 'allow')}). Ours = {m['ours'] or 'none'} "
+              f"({m['ours_chosen_by']}; chosen on: {m['ours_chosen_on']}).", "",
+              "| model | mean AUC | mean final coverage | ours |", "|---|---:|---:|---|"]
+    lines += [f"| {r['model']} | {r['auc_mean']:.3f} | {r['final_mean']:.3f} | "
+              f"{'ours' if r['model'] == m['ours'] else ''} |" for r in m["ranking"]]
+    lines += ["", *kinds_md(by_kind, rooms)]
+    return "\n".join(lines).rstrip() + "\n"
+
+
 def write_report(out_dir: str | Path, episodes: list[Episode],
                  summaries: dict[str, StrategySummary], skipped: dict[str, str], cfg,
-                 context: dict, traj: Trajectories | None) -> None:
+                 context: dict, traj: Trajectories | None, kinds: dict[str, str] | None = None,
+                 validation: list[Episode] | None = None) -> dict:
     """Write every output file of the module docstring into ``out_dir`` (which exists;
-    the stage makes it atomic with ``nbv.common.io.atomic_dir``)."""
+    the stage makes it atomic with ``nbv.common.io.atomic_dir``); returns the ``quality``
+    section. ``episodes`` are the
+    test rooms' runs, ``validation`` the validation rooms' (None or []: none; ours is
+    then chosen on the test rooms), ``kinds`` room -> kind (None: pooled figures only)."""
     out = Path(out_dir)
     tie_break = context.get("tie_break", "first")
-    q = quality(summaries, episodes, cfg.ours, context)
+    validation = validation or []
+    val_summaries = summarise(validation, list(summaries), tie_break) if validation else None
+    q = quality(summaries, episodes, cfg.ours, context, val_summaries, kinds)
     (out / "coverage.csv").write_text(coverage_csv(episodes))
     (out / "decisions.csv").write_text(decisions_csv(episodes, tie_break))
     (out / "curves.csv").write_text(curves_csv(summaries))
@@ -409,8 +509,19 @@ def write_report(out_dir: str | Path, episodes: list[Episode],
     final_png(out / "final.png", summaries, f"Final coverage and AUC, {title}")
     (out / "timing.md").write_text(timing_md(summaries, skipped, context.get("timing_note", "")))
     (out / "timing.json").write_text(json.dumps(timing(summaries), indent=2) + "\n")
-    (out / "findings.md").write_text(findings_md(summaries, skipped, cfg, context, episodes, q))
+    (out / "findings.md").write_text(findings_md(summaries, skipped, cfg, context, episodes, q,
+                                                 kinds))
+    km = kind_metrics(episodes, summaries, kinds, q["ours"], tie_break)
+    (out / "paired.json").write_text(json.dumps({"paired": km.pop("paired")}, indent=2) + "\n")
     (out / "metrics.json").write_text(json.dumps(metrics(summaries, skipped, {
-        k: v for k, v in context.items() if k != "timing_note"}, q), indent=2) + "\n")
+        k: v for k, v in context.items() if k != "timing_note"}, q, km), indent=2) + "\n")
+    vm = validation_metrics(validation, list(summaries), kinds, context, q, tie_break)
+    (out / VALIDATION_DIR).mkdir(exist_ok=True)
+    (out / VALIDATION_DIR / "metrics.json").write_text(json.dumps(vm, indent=2) + "\n")
+    by_kind = summarise_by_kind(validation, list(summaries), kinds, tie_break) if validation \
+        else None
+    (out / VALIDATION_DIR / "table.md").write_text(
+        validation_md(vm, by_kind, kind_rooms(validation, kinds) if validation else None))
     if traj is not None:
         trajectories_png(out / "trajectories.png", traj, list(summaries))
+    return q

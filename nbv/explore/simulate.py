@@ -86,6 +86,13 @@ class Simulator:
         n = len(self.room.dome)
         return self.covered / n if n else 0.0
 
+    def copy(self) -> "Simulator":
+        """An independent simulator at the same state (a look-ahead's rollout)."""
+        other = Simulator.__new__(Simulator)
+        other.room, other.covered = self.room, self.covered
+        other.state, other.visited = self.state.copy(), self.visited.copy()
+        return other
+
 
 REVISITS = ("allow", "avoid")
 
@@ -247,6 +254,7 @@ def run_episode(room: ExploreRoom, strategy: Strategy, start: int, steps: int, s
         labeller = labeller if labeller is not None else OracleDepth(2)
         labeller.reset(room, start, seed)
     sim = Simulator(room)
+    strategy.visited = sim.visited  # Strategy.visited: what a model reading the visits sees
     move = room.graph.move
     avoid = revisits == "avoid"
     views = np.empty(steps + 1, dtype=np.int64)
@@ -482,6 +490,56 @@ def paired_difference(episodes: list[Episode], a: str, b: str) -> PairedDifferen
                             auc_se=standard_error(da), rooms=len(set(rooms.tolist())),
                             final_se_rooms=clustered_standard_error(df, rooms),
                             auc_se_rooms=clustered_standard_error(da, rooms))
+
+
+# --------------------------------------------------------------------------- #
+# Room kinds: the same figures per kind of room and pooled
+# --------------------------------------------------------------------------- #
+POOLED = "pooled"
+"""The name of every kind together in the per-kind figures (never a room's kind)."""
+
+
+def split_by_kind(episodes: list[Episode], kinds: dict[str, str] | None
+                  ) -> dict[str, list[Episode]]:
+    """{kind: its rooms' episodes} in the order the kinds first occur in ``episodes``,
+    then ``POOLED``: every episode (so its figures are those of ``summarise`` and
+    ``paired_difference`` on all the runs). ``kinds``: room -> kind (``Scenes.room_kind``);
+    None = no kinds, only ``POOLED``. ValueError for a room without a kind."""
+    out: dict[str, list[Episode]] = {}
+    if kinds is not None:
+        for e in episodes:
+            if e.room not in kinds:
+                raise ValueError(f"room {e.room!r} has no kind (kinds: {sorted(kinds)})")
+            kind = kinds[e.room]
+            if kind == POOLED:
+                raise ValueError(f"room {e.room!r}: {POOLED!r} is not a room kind")
+            out.setdefault(kind, []).append(e)
+    out[POOLED] = list(episodes)
+    return out
+
+
+def kind_rooms(episodes: list[Episode], kinds: dict[str, str] | None) -> dict[str, list[str]]:
+    """{kind (``split_by_kind`` order): its rooms, in the order they first occur}."""
+    return {k: list(dict.fromkeys(e.room for e in eps))
+            for k, eps in split_by_kind(episodes, kinds).items()}
+
+
+def summarise_by_kind(episodes: list[Episode], order, kinds: dict[str, str] | None,
+                      tie_break: str = "first") -> dict[str, dict[str, StrategySummary]]:
+    """``summarise`` over each kind's episodes and over all (``split_by_kind``)."""
+    return {k: summarise(eps, order, tie_break)
+            for k, eps in split_by_kind(episodes, kinds).items()}
+
+
+def paired_by_kind(episodes: list[Episode], pairs, kinds: dict[str, str] | None
+                   ) -> dict[str, dict[tuple[str, str], PairedDifference]]:
+    """``paired_difference`` of each (a, b) of ``pairs`` over each kind's episodes and
+    over all (``split_by_kind``); pairs without a shared run are left out."""
+    out = {}
+    for k, eps in split_by_kind(episodes, kinds).items():
+        diffs = {(a, b): paired_difference(eps, a, b) for a, b in pairs}
+        out[k] = {p: d for p, d in diffs.items() if d is not None}
+    return out
 
 
 @dataclass(frozen=True)

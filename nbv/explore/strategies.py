@@ -31,7 +31,8 @@ OracleDepthK    voxels that become occupied when the true depth of the views 1..
 <model>         the trained network's logits on the inputs the dataset stores for the
                 same state (``nbv.learn.inputs.build_inputs`` of the view's S x S depth, its
                 scaled depth and ``utility_input`` of the utility map of (S, v), with the
-                partition ``train.partition``)
+                partition ``train.partition``; a model reading the visits, CNN5DVisits,
+                also the run's visited views, ``Strategy.visited``)
 CombGain        g_m / max(g) + w * p_m: g_m is an entropy gain at the view j = move[v, m],
                 the mean, over the utility-map rays of j (every ``combgain_ray_stride``-th
                 row and column), of the entropy the ray walks through before its first
@@ -176,9 +177,14 @@ class Strategy:
 
     name: str = ""
     uses_utility_map: bool = False
+    visited: np.ndarray | None = None
+    """(V,) bool, the views visited so far (the current one included): the run's
+    ``Simulator.visited`` itself, updated in place, which ``run_episode`` binds after
+    ``reset`` (None before). Only a model reading the visits (CNN5DVisits) looks at it."""
 
     def reset(self, room: "ExploreRoom", start: int, seed: int) -> None:
         self.room = room
+        self.visited = None
 
     def scores(self, view: int, state: np.ndarray) -> np.ndarray:
         """(4,) float64 scores of up, down, left, right (higher is better)."""
@@ -300,17 +306,24 @@ class Learned(Strategy):
         self.partition = partition
         self.sources = sources(self.model)
         self.uses_utility_map = "utility" in self.sources
+        self.uses_visits = "visits" in self.sources
 
     def inputs(self, view: int, state: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """((1, C, S, S) float32 network input, (H, W) uint8 utility map or None
-        when the model reads no utility channel)."""
-        from nbv.learn.inputs import build_inputs
+        when the model reads no utility channel). A model reading the visits reads
+        ``self.visited`` (``Strategy.visited``) and the room's moves (``visit_bits``)."""
+        from nbv.learn.inputs import build_inputs, visit_bits
 
         room = self.room
         umap = self.utility_map(view, state) if self.uses_utility_map else None
         arrays = {"depth": room.depth_input[view][None],
                   "scaled_depth": room.scaled_depth_input[view][None],
                   "utility": None if umap is None else utility_input(umap, room.input_size)[None]}
+        if self.uses_visits:
+            if self.visited is None:
+                raise ValueError(f"{self.name} reads the visited views: set Strategy.visited "
+                                 "(run_episode binds Simulator.visited)")
+            arrays["visits"] = visit_bits([view], self.visited[None], room.graph.move)
         x = build_inputs(self.model, {k: arrays[k] for k in self.sources}, room.depth_max_m,
                          self.partition)
         return x, umap

@@ -161,6 +161,10 @@ class UnseenSamples:
             offset += len(a["depth"])
         self.depth = np.concatenate(self.depth)
         self.scaled_depth = np.concatenate(self.scaled_depth)
+        # a visits model's (CNN5DVisits) bits, made on first use (nbv.learn.inputs.visit_bits)
+        self._neighbourhood = (pool.paths[0], pool.n_views, pool.arrays["view"][idx],
+                               pool.arrays["history"][idx], pool.arrays["level"][idx])
+        self._visits = None
 
     def __len__(self) -> int:
         return len(self.labels)
@@ -175,9 +179,19 @@ class UnseenSamples:
         idx = np.asarray(indices, np.int64)
         v = self.view[idx]
         get = {"depth": lambda: self.depth[v], "scaled_depth": lambda: self.scaled_depth[v],
-               "utility": lambda: self.utility[idx]}
+               "utility": lambda: self.utility[idx], "visits": lambda: self.visits()[idx]}
         return build_inputs(model, {k: get[k]() for k in sources(model)}, depth_max_m,
                             self.partition)
+
+    def visits(self) -> np.ndarray:
+        """(N, 4) bool ``visit_bits`` of the samples (the view and its history visited)."""
+        if self._visits is None:
+            from nbv.learn.inputs import sample_visit_bits, shard_graph
+
+            path, n_views, view, history, level = self._neighbourhood
+            graph = shard_graph(path, {"n_views": n_views}, view, history, level)
+            self._visits = sample_visit_bits(view, graph.move, history)
+        return self._visits
 
     def for_model(self, model: str, depth_max_m: float) -> "_ModelView":
         return _ModelView(self, model, float(depth_max_m))

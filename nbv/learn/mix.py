@@ -37,11 +37,36 @@ from nbv.learn.dataset import (
     split_index,
     write_splits,
 )
-from nbv.learn.onpolicyfile import read_onpolicy, read_rounds
-from nbv.learn.shards import ONPOLICY_FIELDS, SCHEMA, SPLITS
+from nbv.learn.inputs import find_shards
+from nbv.learn.onpolicyfile import VALUE_KEYS, read_onpolicy, read_rounds
+from nbv.learn.shards import (
+    ONPOLICY_FIELDS,
+    SCHEMA,
+    SPLITS,
+    VALUE_FIELDS,
+    load_shards,
+    shard_keys,
+)
 
 ONPOLICY_LIGHT = ("view", "visited", "n_visited", "policy", "start", "step", "gains", "label",
                   "n_tied", "all_zero")
+
+
+def relabel_by_value(arrays: dict[str, np.ndarray], keep: bool) -> np.ndarray:
+    """The ``all_zero`` flags of an on-policy file's arrays once values count: with
+    ``keep``, an all-zero state with a positive best value is no longer all zero, and
+    its ``label`` and ``n_tied`` (changed in place) become its best value's."""
+    flags = arrays["all_zero"].copy()
+    if not keep:
+        return flags
+    v = arrays["values"]
+    best = v.max(axis=1)
+    rescued = flags & (best > 0)
+    if rescued.any():
+        arrays["label"][rescued] = v[rescued].argmax(axis=1)
+        arrays["n_tied"][rescued] = (v[rescued] == best[rescued, None]).sum(axis=1)
+        flags[rescued] = False
+    return flags
 
 
 @dataclass(frozen=True)
@@ -81,11 +106,14 @@ class OnpolicyPool:
 
 
 def gather_onpolicy(folder: str | Path, rooms: Sequence[str], n_views: int,
-                    exclude_rooms: Sequence[str] = (), expect: dict | None = None
-                    ) -> OnpolicyPool:
+                    exclude_rooms: Sequence[str] = (), expect: dict | None = None,
+                    all_zero: str = "drop") -> OnpolicyPool:
     """Read an on-policy aggregate (``rounds.json`` and its files, ``nbv.explore.onpolicy``),
     dropping ``all_zero`` states and states an earlier round already holds (the same
-    room, view and visited set: the same sample).
+    room, view and visited set: the same sample). Files with values (rounds made with
+    ``train.value_horizon``) give the pool their ``values`` too; ``all_zero="by_value"``
+    (``train.target: value``) keeps an all-zero state whose best value is positive,
+    labelled by its best value (ties: the first; ``n_tied`` counted on the values).
 
     Raises ConfigError naming ``onpolicy.rooms`` for a room of ``exclude_rooms`` (the
     exploration and unseen rooms) or outside ``rooms`` (the training rooms),
@@ -98,6 +126,7 @@ def gather_onpolicy(folder: str | Path, rooms: Sequence[str], n_views: int,
     paths, parts, policies, rounds, hashes = [], [], [], [], {}
     seen: set[tuple[int, int, bytes]] = set()
     zero = dup = 0
+    valued: set[bool] = set()
     for entry in meta["rounds"]:
         rnd = str(entry["round"])
         offset = len(policies)
@@ -114,6 +143,13 @@ def gather_onpolicy(folder: str | Path, rooms: Sequence[str], n_views: int,
         for room_name in [r for r in rooms if r in entry["files"]]:
             path = folder / entry["files"][room_name]
             arrays, attrs = read_onpolicy(path, ONPOLICY_LIGHT)
+            valued.add("value_horizon" in attrs)
+            if len(valued) > 1:
+                raise DatasetError(f"{path}: the aggregate mixes rounds made with and without "
+                                   "train.value_horizon (rerun the onpolicy stages)")
+            if "value_horizon" in attrs:
+                arrays["values"] = read_onpolicy(path, ["values"])[0]["values"]
+                arrays["all_zero"] = relabel_by_value(arrays, all_zero == "by_value")
             for what, got, want in (("room", attrs.get("room"), room_name),
                                     ("round", attrs.get("round"), rnd),
                                     ("n_views", int(attrs.get("n_views", -1)), n_views)):
@@ -135,7 +171,8 @@ def gather_onpolicy(folder: str | Path, rooms: Sequence[str], n_views: int,
                 keep.append(i)
             zero += int(arrays["all_zero"].sum())
             keep = np.asarray(keep, dtype=np.int64)
-            light = {k: arrays[k][keep] for k in ONPOLICY_LIGHT if k != "all_zero"}
+            light = {k: arrays[k][keep] for k in (*ONPOLICY_LIGHT, *VALUE_KEYS)
+                     if k in arrays and k != "all_zero"}
             light["policy"] = (light["policy"].astype(np.int64) + offset).astype(np.int8)
             parts.append((light, keep, r, len(paths)))
             paths.append(path)
@@ -183,7 +220,8 @@ def mix_counts(n_neighbourhood: np.ndarray, n_onpolicy: np.ndarray, share: float
     return 0, 0
 
 
-def mixed_splits(pool: Pool, opool: OnpolicyPool, cfg: DatasetConfig, share: float, seed: int
+def mixed_splits(pool: Pool, opool: OnpolicyPool, cfg: DatasetConfig, share: float, seed: int,
+                 aggregate: str = "balanced"
                  ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """Both pools' samples to splits, then each split balanced and mixed on its own.
 
@@ -196,7 +234,10 @@ def mixed_splits(pool: Pool, opool: OnpolicyPool, cfg: DatasetConfig, share: flo
     drawn as ``balance`` draws: the neighbourhood with its stream, the on-policy pool
     with ``dataset/balance_onpolicy``. At share 0 the neighbourhood part is exactly the
     dataset without on-policy samples (when the on-policy views are among the pool's).
-    Returns (neighbourhood pool indices, on-policy pool indices) per split.
+    ``aggregate: all`` (``onpolicy.aggregate``, DAgger's aggregate) keeps every sample of
+    both pools in its split instead (``share`` weighs them in training:
+    ``sampling_weights``). Returns (neighbourhood pool indices, on-policy pool indices)
+    per split.
     """
     if cfg.split_by == "sample":
         raise ConfigError("dataset.split_by: 'sample' shares views between splits; on-policy "
@@ -215,6 +256,9 @@ def mixed_splits(pool: Pool, opool: OnpolicyPool, cfg: DatasetConfig, share: flo
     out_n, out_p = {}, {}
     for si, (s, f) in enumerate(zip(SPLITS, cfg.fractions)):
         m_n, m_p = np.flatnonzero(which_n == si), np.flatnonzero(which_p == si)
+        if aggregate == "all":
+            out_n[s], out_p[s] = m_n, m_p
+            continue
         if not len(m_n) and not len(m_p):
             out_n[s] = out_p[s] = np.zeros(0, np.int64)
             continue
@@ -228,6 +272,44 @@ def mixed_splits(pool: Pool, opool: OnpolicyPool, cfg: DatasetConfig, share: flo
         out_n[s] = m_n[draw_balanced(ln, k_n, seed, "dataset/balance", (si,))]
         out_p[s] = m_p[draw_balanced(lp, k_p, seed, "dataset/balance_onpolicy", (si,))]
     return out_n, out_p
+
+
+def sampling_weights(source: np.ndarray, label: np.ndarray, share: float) -> np.ndarray:
+    """(N,) float64 probabilities of drawing each sample of an aggregated split
+    (``onpolicy.aggregate: all``): every class weighs 1/4 (1/k over the k classes present);
+    within a class the on-policy samples (``source`` 1) weigh ``share`` of it and the
+    neighbourhood ones (``source`` 0) the rest, each sample of a group alike. A group that
+    is empty in a class gives its weight to the other."""
+    source, label = np.asarray(source), np.asarray(label).astype(np.int64)
+    w = np.zeros(len(label), np.float64)
+    classes = [c for c in range(4) if (label == c).any()]
+    for c in classes:
+        groups = [(label == c) & (source == 0), (label == c) & (source == 1)]
+        mass = [1.0 - share, share]
+        n = [int(g.sum()) for g in groups]
+        if not n[0] or not mass[0]:
+            mass = [0.0, 1.0] if n[1] else [1.0, 0.0]
+        elif not n[1] or not mass[1]:
+            mass = [1.0, 0.0]
+        for g, k, m in zip(groups, n, mass):
+            if k:
+                w[g] = m / k / len(classes)
+    return w / w.sum() if len(w) else w
+
+
+def split_values(dataset_dir: str | Path, split: str) -> np.ndarray | None:
+    """(N, 4) float32 ``values`` of a mixed dataset's split (NaN rows: none), in the
+    shards' sample order; None when its shards hold no values."""
+    paths = find_shards(dataset_dir, split)
+    if not paths or "values" not in shard_keys(paths[0]):
+        return None
+    return load_shards(paths, ["values"])[0]["values"]
+
+
+def split_sampling_weights(dataset_dir: str | Path, split: str, share: float) -> np.ndarray:
+    """``sampling_weights`` of a mixed dataset's split, in the shards' sample order."""
+    arrays, _ = load_shards(find_shards(dataset_dir, split), ["source", "label"])
+    return sampling_weights(arrays["source"], arrays["label"], share)
 
 
 def _neighbourhood_extra(pool: Pool, mine: np.ndarray) -> dict[str, np.ndarray]:
@@ -272,28 +354,36 @@ def _onpolicy_parts(opool: OnpolicyPool, fi: int, which: np.ndarray, views_n: di
                         utility=np.clip(block["utility"][local], 0, 1),
                         utility_map=block["utility_map"][local],
                         depth=views["depth"][view], scaled_depth=views["scaled_depth"][view])
+            if "values" in opool.arrays:
+                part["values"] = opool.arrays["values"][mine]
             yield s, part
 
 
 def write_mixed_dataset(pool: Pool, opool: OnpolicyPool, splits_n: dict[str, np.ndarray],
                         splits_p: dict[str, np.ndarray], out_dir: str | Path,
                         cfg: DatasetConfig, share: float, seed: int, depth_max_m: float,
-                        progress: bool = False) -> dict:
+                        progress: bool = False, aggregate: str = "balanced") -> dict:
     """``write_dataset`` of both pools' selected samples, with the on-policy arrays
     (``nbv.learn.shards.ONPOLICY_FIELDS``) in every shard. A split's samples are stored room by
     room (the dataset's order): the neighbourhood samples (row order), then the
     on-policy ones (file order, row order). Returns the manifest."""
     out_dir = Path(out_dir)
     hashes = {**pool.samples_hash, **{f"onpolicy/{k}": v for k, v in opool.hashes.items()},
-              "onpolicy/share": repr(float(share))}
+              "onpolicy/share": repr(float(share)),
+              **({"onpolicy/aggregate": aggregate} if aggregate != "balanced" else {})}
     phash = params_hash(cfg, seed, depth_max_m, hashes)
     attrs = shard_attrs(pool, cfg, seed, depth_max_m, phash, policies=list(opool.policies))
     which_n, which_p = split_index(len(pool), splits_n), split_index(len(opool), splits_p)
 
+    valued = "values" in opool.arrays
+
     def parts():
         for r in range(len(pool.paths)):
             for s, mine, part in neighbourhood_parts(pool, r, which_n):
-                yield s, {**part, **_neighbourhood_extra(pool, mine)}
+                extra = _neighbourhood_extra(pool, mine)
+                if valued:  # a neighbourhood sample has no values
+                    extra["values"] = np.full((len(mine), 4), np.nan, np.float32)
+                yield s, {**part, **extra}
             files = [fi for fi in range(len(opool.paths))
                      if (opool.room[opool.file == fi] == r).any()]
             views_n = read_samples(pool.paths[r], ["depth", "scaled_depth"])[0] if files else None
@@ -301,10 +391,13 @@ def write_mixed_dataset(pool: Pool, opool: OnpolicyPool, splits_n: dict[str, np.
                 yield from _onpolicy_parts(opool, fi, which_p, views_n)
 
     totals = {s: len(splits_n[s]) + len(splits_p[s]) for s in SPLITS}
-    shards = write_splits(out_dir, cfg, attrs, (*SCHEMA, *ONPOLICY_FIELDS), totals, parts(),
+    keys = (*SCHEMA, *ONPOLICY_FIELDS, *(VALUE_FIELDS if valued else ()))
+    shards = write_splits(out_dir, cfg, attrs, keys, totals, parts(),
                           progress)
     manifest = make_mixed_manifest(pool, opool, splits_n, splits_p, cfg, share, seed, phash,
                                    shards)
+    if aggregate != "balanced":
+        manifest["onpolicy"]["aggregate"] = aggregate
     write_json(out_dir / MANIFEST_FILE, manifest)
     return manifest
 
@@ -348,15 +441,17 @@ def make_mixed_manifest(pool: Pool, opool: OnpolicyPool, splits_n: dict[str, np.
 def build_mixed_dataset(samples_dir: str | Path, onpolicy_dir: str | Path,
                         out_dir: str | Path, cfg: DatasetConfig, share: float, seed: int,
                         depth_max_m: float, exclude_rooms: Sequence[str] = (),
-                        progress: bool = False, expect: dict | None = None) -> dict:
+                        progress: bool = False, expect: dict | None = None,
+                        aggregate: str = "balanced", all_zero: str = "drop") -> dict:
     """The dataset of the training rooms' neighbourhood samples mixed with an on-policy
     aggregate's samples (``onpolicy.share``): gather both -> ``mixed_splits`` -> write.
     ``exclude_rooms``: the exploration and unseen rooms, refused in either pool;
     ``expect``: the design settings both must have been made with (None: the first
-    samples file's)."""
+    samples file's); ``aggregate``: ``onpolicy.aggregate`` (``mixed_splits``);
+    ``all_zero``: ``gather_onpolicy``'s (``by_value`` for ``train.target: value``)."""
     pool = gather(samples_dir, cfg.train_rooms, exclude_rooms, expect)
     opool = gather_onpolicy(onpolicy_dir, pool.rooms, pool.n_views, exclude_rooms,
-                            pool.settings)
-    splits_n, splits_p = mixed_splits(pool, opool, cfg, share, seed)
+                            pool.settings, all_zero)
+    splits_n, splits_p = mixed_splits(pool, opool, cfg, share, seed, aggregate)
     return write_mixed_dataset(pool, opool, splits_n, splits_p, out_dir, cfg, share, seed,
-                               depth_max_m, progress)
+                               depth_max_m, progress, aggregate)

@@ -32,6 +32,10 @@ Attributes: ``schema``, ``room``, ``round``, ``policies`` (JSON list), ``seed``,
 ``steps``, ``revisits``, ``n_views``, ``depth_max_m``, ``tie_break``, ``params_hash``,
 ``code_version``.
 
+A round made with ``train.value_horizon`` H > 0 also holds ``values`` (N, 4) float32:
+the coverage an expert rollout gains over H moves after each move (``VALUE_KEYS``,
+``nbv.explore.values``; -1 = no move), and the attribute ``value_horizon``.
+
 The state of a row is the union of the views its mask holds (``nbv.history.volume``: the
 order does not matter), so ``nbv.history.reference.reference_sample(..., view, history=the other
 masked views, ...)`` recomputes its utility map and gains from the depth frames alone;
@@ -73,6 +77,11 @@ ONPOLICY_KEYS = {  # per state (``visited``: ceil(n_views / 8) bytes, ``onpolicy
     **{k: SAMPLE_KEYS[k] for k in _SHARED},
 }
 JSON_ATTRS = ("policies",)
+VALUE_KEYS = {  # per state, only in the files of rounds with train.value_horizon > 0
+    "values": Field((4,), np.float32, "coverage",
+                    "coverage an expert rollout gains over value_horizon moves after each "
+                    "move (nbv.explore.values); -1 = no move"),
+}
 
 
 class OnpolicyError(SamplesError):
@@ -113,13 +122,15 @@ def write_onpolicy(path: str | Path, arrays: dict[str, np.ndarray], attrs: dict)
     """Write an on-policy samples file atomically; ``arrays`` holds every key of the
     schema, ``attrs`` every attribute but ``schema`` and ``code_version``."""
     n, n_views = len(arrays["view"]), int(attrs["n_views"])
-    want = onpolicy_schema(design.of(attrs), n_views)
+    want = {**onpolicy_schema(design.of(attrs), n_views), **VALUE_KEYS}
+    valued = "values" in arrays
+    assert valued == ("value_horizon" in attrs), "values and value_horizon go together"
     with atomic_h5(path) as f:
-        for key in [*ONPOLICY_KEYS, *VIEW_KEYS]:
+        for key in [*ONPOLICY_KEYS, *(VALUE_KEYS if valued else ()), *VIEW_KEYS]:
             a = np.asarray(arrays[key])
             assert a.dtype == want[key].dtype and a.shape[1:] == want[key].shape, (
                 key, a.dtype, a.shape)
-            assert len(a) == (n if key in ONPOLICY_KEYS else n_views), (key, a.shape)
+            assert len(a) == (n if key not in VIEW_KEYS else n_views), (key, a.shape)
             f.create_dataset(key, data=a, **row_filters(a, GZIP_LEVEL, shuffle_bytes=True))
         f.attrs.update({"schema": ONPOLICY_SCHEMA, "code_version": __version__,
                         **{k: json.dumps(list(v)) if k in JSON_ATTRS else v
@@ -137,7 +148,12 @@ def read_onpolicy(path: str | Path, keys=None) -> tuple[dict[str, np.ndarray], d
         if f.attrs.get("schema") != ONPOLICY_SCHEMA:
             raise OnpolicyError(f"{path}: schema {f.attrs.get('schema')!r}, "
                                 f"expected {ONPOLICY_SCHEMA!r}")
-        keys = list(keys or [*ONPOLICY_KEYS, *VIEW_KEYS])
+        keys = list(keys or [*ONPOLICY_KEYS, *(k for k in VALUE_KEYS if k in f), *VIEW_KEYS])
+        missing = [k for k in keys if k not in f]
+        if missing:
+            raise OnpolicyError(f"{path}: no array {missing[0]!r}" + (
+                " (made without train.value_horizon: rerun the onpolicy stages)"
+                if missing[0] in VALUE_KEYS else ""))
         arrays = {k: f[k][()] for k in keys}
         attrs = {k: (json.loads(v) if k in JSON_ATTRS else
                      v.item() if isinstance(v, np.generic) else v)

@@ -93,7 +93,15 @@ ONPOLICY_FIELDS: dict[str, Field] = {
     "step": Field((), np.int16, "count",
                   "moves made before the state (0 = the start view); -1 = neighbourhood"),
 }
-ALL_FIELDS: dict[str, Field] = {**SCHEMA, **ONPOLICY_FIELDS}
+# The value targets of a dataset mixed with rounds made with ``train.value_horizon``
+# (``nbv.explore.values``): in every shard of such a dataset, or in none.
+VALUE_FIELDS: dict[str, Field] = {
+    "values": Field((4,), np.float32, "coverage",
+                    "on-policy states: the coverage an expert rollout gains over "
+                    "``value_horizon`` moves after each move (-1 = no move); NaN = none "
+                    "(neighbourhood samples)"),
+}
+ALL_FIELDS: dict[str, Field] = {**SCHEMA, **ONPOLICY_FIELDS, **VALUE_FIELDS}
 
 ATTRS: dict[str, str] = {
     "schema": f"schema version, ``{SHARD_SCHEMA}``",
@@ -173,7 +181,8 @@ def write_shard(path: str | Path, arrays: dict[str, np.ndarray], attrs: dict,
     path = Path(path)
     filt = filters(compression, level)
     onpolicy = bool(set(arrays) & set(ONPOLICY_FIELDS))
-    fields = ALL_FIELDS if onpolicy else SCHEMA
+    fields = {**SCHEMA, **(ONPOLICY_FIELDS if onpolicy else {}),
+              **(VALUE_FIELDS if set(arrays) & set(VALUE_FIELDS) else {})}
     missing = set(fields) - set(arrays)
     extra = set(arrays) - set(fields)
     assert not missing and not extra, (sorted(missing), sorted(extra))
@@ -227,7 +236,8 @@ def _structure_problems(f: h5py.File) -> tuple[list[str], dict]:
         if name in attrs and not isinstance(attrs[name], list):
             problems.append(f"attribute {name!r}: not a JSON list: {attrs[name]!r}")
     onpolicy = any(k in f for k in ONPOLICY_FIELDS)
-    fields = ALL_FIELDS if onpolicy else SCHEMA
+    fields = {**SCHEMA, **(ONPOLICY_FIELDS if onpolicy else {}),
+              **(VALUE_FIELDS if any(k in f for k in VALUE_FIELDS) else {})}
     problems += [f"array {k!r} missing" for k in fields if k not in f]
     problems += [f"unknown array {k!r}" for k in f if k not in fields]
     if onpolicy:
@@ -275,6 +285,16 @@ def read_attrs(path: str | Path) -> dict:
     if problems:
         raise ShardError(path, problems[0])
     return attrs
+
+
+def shard_keys(path: str | Path) -> list[str]:
+    """The arrays a shard holds (schema checked); raises ShardError naming the file."""
+    path = Path(path)
+    with _open(path) as f, _guard(path):
+        problems, _ = _structure_problems(f)
+        if problems:
+            raise ShardError(path, problems[0])
+        return [k for k in ALL_FIELDS if k in f]
 
 
 def read_shard(path: str | Path, keys: Iterable[str] | None = None,
@@ -394,8 +414,21 @@ def value_problems(a: dict[str, np.ndarray], attrs: dict) -> list[str]:
     exists = gains >= 0
     bad("gains", ~exists.any(axis=1), "with no direction that exists")
     best = np.where(exists, gains, -1).max(axis=1)
-    bad("gains", best <= 0, "all zero (the dataset stage drops them)")
+    # a state whose gains are all zero is kept only with a positive value (train.target:
+    # value), labelled by its best value
+    values = a.get("values")
+    by_value = np.zeros(len(label), bool)
+    if values is not None:
+        fin = np.isfinite(values).all(axis=1)
+        vbest = np.where(fin[:, None] & exists, np.nan_to_num(values, nan=-1.0), -1.0).max(axis=1)
+        by_value = fin & (best == 0) & (vbest > 0)
+        bad("values", fin[:, None] & (exists != (values >= 0)),
+            "not >= 0 exactly where a move exists (-1 = no move)")
+        bad("values", fin[:, None] & (values > 1 + 1e-6), "above 1 (a share of the dome)")
+    bad("gains", (best <= 0) & ~by_value, "all zero (the dataset stage drops them)")
     is_best = np.where(exists, gains, -1) == best[:, None]
+    if by_value.any():
+        is_best[by_value] = values[by_value] == vbest[by_value, None]
     ok_label = (label >= 0) & (label <= 3)
     label_best = is_best[np.arange(len(label)), np.clip(label, 0, 3)]
     bad("label", ok_label & ~label_best, "not a direction of best gain")
@@ -437,6 +470,9 @@ def value_problems(a: dict[str, np.ndarray], attrs: dict) -> list[str]:
                             f"combination) repeated (first: sample {i})")
     if "source" in a:
         problems += _onpolicy_problems(a, attrs, onp, bad)
+    if values is not None:
+        bad("values", ~onp[:, None] & ~np.isnan(values), "not NaN for a neighbourhood sample")
+        bad("values", onp[:, None] & ~np.isfinite(values), "not finite for an on-policy sample")
     if attrs.get("split") not in SPLITS:
         problems.append(f"attribute 'split': {attrs.get('split')!r} not one of {list(SPLITS)}")
     si, ns = attrs.get("shard_index"), attrs.get("n_shards")

@@ -16,7 +16,12 @@ file              content
 Targets (``train.target``): ``hard`` is the paper's cross-entropy against the
 OracleDepth2 label; ``soft`` is the cross-entropy against ``soft_targets`` of the
 sample's four gains, which keeps how much better the best direction is than the
-others. Either way the best epoch is the one of best validation *accuracy* (argmax
+others; ``value`` is the same distribution of the sample's four move values
+(``nbv.explore.values``: the coverage an expert rollout gains over
+``train.value_horizon`` moves after each move) where the sample has them (the
+on-policy states of rounds made with the horizon) and the label elsewhere (a model
+whose data has no values, the paper-recipe ones, trains exactly as with ``hard``).
+Either way the best epoch is the one of best validation *accuracy* (argmax
 against the label); the losses in ``history.csv`` are the trained objective's. A
 hard-target checkpoint records the ``train`` section without ``target`` and
 ``soft_temperature``, so it is the same file, byte for byte, as before the option
@@ -67,7 +72,7 @@ TIMING_KEYS = ("seconds", "train_samples_per_s")  # returned by train_model, nev
 
 SOFT_KEYS = ("target", "soft_temperature")  # recorded in a checkpoint only for soft targets
 RECIPE_DEFAULTS = {"seed": 0, "lr_schedule": "constant", "patience": None, "select": "val_acc",
-                   "optimizer": "sgd"}
+                   "optimizer": "sgd", "value_horizon": 0}
 """The recipe keys a checkpoint records only where they differ from these (the versions
 before they existed trained this way, and their checkpoints stay byte for byte)."""
 
@@ -105,15 +110,34 @@ def target_loss(logits: torch.Tensor, labels: torch.Tensor,
     return F.cross_entropy(logits, labels if soft is None else soft)
 
 
-def _soft_of(data: Data, cfg: TrainConfig, split: str) -> np.ndarray | None:
-    """The soft targets of every sample of ``data`` (None for hard targets)."""
+def _soft_of(data: Data, cfg: TrainConfig, split: str,
+             values: np.ndarray | None = None) -> np.ndarray | None:
+    """The soft targets of every sample of ``data`` (None for hard targets): of the gains
+    (``soft``), or of the values where a sample has them and the label's one-hot elsewhere
+    (``value``: a finite row of ``values``; None when no sample has values, so a model
+    trained without any is the hard-target model; module docstring)."""
     if cfg.target == "hard":
         return None
+    if cfg.target == "value":
+        valued = (np.zeros(len(data), bool) if values is None
+                  else np.isfinite(values).all(axis=1))
+        if not valued.any():  # no sample has values: the hard labels, as the paper
+            return None
+        soft = np.eye(4, dtype=np.float32)[np.asarray(data.labels, dtype=np.int64)]
+        soft[valued] = soft_targets(values[valued], cfg.soft_temperature)
+        return soft
     gains = getattr(data, "gains", None)
     if gains is None:
-        raise ValueError(f"train.target: soft needs the samples' gains; the {split} data "
-                         "has none")
+        raise ValueError(f"train.target: {cfg.target} needs the samples' gains; the {split} "
+                         "data has none")
     return soft_targets(gains, cfg.soft_temperature)
+
+
+def value_share(values: np.ndarray | None) -> float:
+    """The share of samples whose ``values`` row is finite (``train.target: value``)."""
+    if values is None or not len(values):
+        return 0.0
+    return float(np.isfinite(values).all(axis=1).mean())
 
 
 def train_record(cfg: TrainConfig) -> dict:
@@ -123,6 +147,8 @@ def train_record(cfg: TrainConfig) -> dict:
     if cfg.target == "hard":
         for k in SOFT_KEYS:
             record.pop(k)
+    if cfg.target != "value":
+        record.pop("value_horizon")
     for k, default in RECIPE_DEFAULTS.items():
         if record.get(k, default) == default:
             record.pop(k, None)
@@ -225,7 +251,9 @@ def copy_metrics(model_dir: str | Path, dest: str | Path) -> None:
 
 def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainConfig,
                 out_dir: str | Path, seed: int, progress: bool = True,
-                data_settings: dict | None = None) -> dict:
+                data_settings: dict | None = None,
+                weights: tuple[np.ndarray, np.ndarray] | None = None,
+                values: tuple[np.ndarray | None, np.ndarray | None] | None = None) -> dict:
     """Train ``model_name`` and write model.pt, history.csv, metrics.json into ``out_dir``.
 
     Args:
@@ -234,6 +262,14 @@ def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainCon
         seed: this model's seed (``model_seed(params.base.seed, model_name)``).
         data_settings: the data's design settings (``nbv.common.design.data_settings``; None =
             the implied ones), recorded in the checkpoint; ``input_size`` sizes a CNN.
+        weights: (train, val) sampling probabilities of every sample (an aggregated
+            on-policy dataset, ``nbv.learn.mix.sampling_weights``), or None. With them each
+            epoch trains on ``max_train_samples`` (all: the split's size) draws with
+            replacement by the train weights, from ``default_rng([seed, 3, epoch])``, and
+            validation is one such draw of ``max_val_samples`` from ``[seed, 2]``; no
+            sample is left out of the pool. A CNN only.
+        values: (train, val) (N, 4) move values (``nbv.learn.mix.split_values``; NaN rows:
+            none) for ``train.target: value``; None: the data's own ``values`` if any.
     Returns:
         The content of metrics.json plus the timings ``TIMING_KEYS`` (not written).
     Raises:
@@ -251,9 +287,22 @@ def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainCon
     out_dir.mkdir(parents=True, exist_ok=True)
     device = resolve_device(cfg.device)
     batch_size = cfg.batch_size_for(model_name)
-    train_idx = subset(len(train_data), cfg.max_train_samples, np.random.default_rng([seed, 1]))
-    val_idx = subset(len(val_data), cfg.max_val_samples, np.random.default_rng([seed, 2]))
-    train_soft, val_soft = _soft_of(train_data, cfg, "train"), _soft_of(val_data, cfg, "val")
+    if weights is None:
+        train_idx = subset(len(train_data), cfg.max_train_samples,
+                           np.random.default_rng([seed, 1]))
+        val_idx = subset(len(val_data), cfg.max_val_samples, np.random.default_rng([seed, 2]))
+    else:
+        if model_name in MLP_MODELS:
+            raise ValueError(f"{model_name}: weighted sampling (onpolicy.aggregate: all) is "
+                             "for the CNN models")
+        for split, data, w in (("train", train_data, weights[0]), ("val", val_data, weights[1])):
+            if len(w) != len(data):
+                raise ValueError(f"{split}: {len(w)} sampling weights for {len(data)} samples")
+        train_idx = np.arange(len(train_data))
+        val_idx = np.sort(draws(weights[1], cfg.max_val_samples, np.random.default_rng([seed, 2])))
+    values = values or (getattr(train_data, "values", None), getattr(val_data, "values", None))
+    train_soft = _soft_of(train_data, cfg, "train", values[0])
+    val_soft = _soft_of(val_data, cfg, "val", values[1])
     shuffle = np.random.default_rng([seed, 3])
     cuda = [device.index or 0] if device.type == "cuda" else []
     t_start = time.perf_counter()
@@ -277,7 +326,8 @@ def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainCon
         history: list[dict] = []
         best: dict | None = None
         t_train = 0.0
-        per_epoch = -(-len(train_idx) // batch_size)  # batches an epoch (the cosine's T)
+        n_epoch = len(train_idx) if weights is None else (cfg.max_train_samples or len(train_idx))
+        per_epoch = -(-n_epoch // batch_size)  # batches an epoch (the cosine's T)
         since_best_loss, best_loss = 0, math.inf
         for epoch in range(1, cfg.epochs + 1):
             t0 = time.perf_counter()
@@ -286,7 +336,9 @@ def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainCon
             if cfg.lr_schedule == "cosine":
                 def lr_at(b: int, e: int = epoch) -> float:
                     return cosine_lr(cfg.lr, (e - 1) * per_epoch + b, cfg.epochs * per_epoch)
-            tr_loss, tr_acc = run_epoch(net, train_data, shuffle.permutation(train_idx),
+            order = (shuffle.permutation(train_idx) if weights is None else
+                     draws(weights[0], cfg.max_train_samples, np.random.default_rng([seed, 3, epoch])))
+            tr_loss, tr_acc = run_epoch(net, train_data, order,
                                         batch_size, device, optimizer, progress, f"{tag} train",
                                         train_soft, lr_at)
             t_train += time.perf_counter() - t0
@@ -300,7 +352,7 @@ def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainCon
             if improved:
                 best = row
                 save_checkpoint(out_dir / CHECKPOINT_FILE, model_name, model, net,
-                                train_record(cfg), seed, epoch, row, len(train_idx),
+                                train_record(cfg), seed, epoch, row, n_epoch,
                                 len(val_idx), data_settings)
             if progress:
                 print(f"{tag}: train loss {tr_loss:.4f} acc {tr_acc:.3f} | val loss "
@@ -318,18 +370,32 @@ def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainCon
     metrics = {
         "model": model_name, "best_epoch": best["epoch"], "val_acc": best["val_acc"],
         "val_loss": best["val_loss"], "train_acc": best["train_acc"],
-        "train_loss": best["train_loss"], "epochs": cfg.epochs, "n_train": len(train_idx),
+        "train_loss": best["train_loss"], "epochs": cfg.epochs,
+        "n_train": n_epoch,
         "n_val": len(val_idx), "batch_size": batch_size, "seed": seed, "device": str(device),
     }
     if cfg.target != "hard":
         metrics.update(target=cfg.target, soft_temperature=cfg.soft_temperature)
+    if cfg.target == "value":  # how much of the data the values reached
+        metrics["value_share_train"] = round(value_share(values[0]), 6)
     metrics.update({("train_seed" if k == "seed" else k): getattr(cfg, k)  # "seed": the model's
                     for k, d in RECIPE_DEFAULTS.items() if getattr(cfg, k) != d})
     if cfg.patience is not None:
         metrics["epochs_run"] = len(history)
+    if weights is not None:
+        metrics.update(sampling="weighted", n_train_pool=len(train_data),
+                       n_val_pool=len(val_data))
     write_json(out_dir / METRICS_FILE, metrics)
     return {**metrics, "seconds": time.perf_counter() - t_start,
-            "train_samples_per_s": len(train_idx) * cfg.epochs / max(t_train, 1e-9)}
+            "train_samples_per_s": metrics["n_train"] * len(history) / max(t_train, 1e-9)}
+
+
+def draws(weights: np.ndarray, n: int | None, rng: np.random.Generator) -> np.ndarray:
+    """int64 indices of ``n`` draws with replacement by ``weights`` (probabilities summing
+    to 1; n None = as many draws as samples)."""
+    w = np.asarray(weights, dtype=np.float64)
+    k = len(w) if n is None else int(n)
+    return rng.choice(len(w), size=k, replace=True, p=w).astype(np.int64)
 
 
 def write_skipped(out_dir: str | Path, model_name: str, reason: str) -> None:

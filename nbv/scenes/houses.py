@@ -7,7 +7,9 @@ named ``<house>_<k>`` (``{house: <house>, centre: k}``): each is a room like any
 with its own scene, render and samples outputs (``nbv houses <house>`` prints the
 entries to paste). The house stage writes the normalised mesh (up axis, scale, winding
 decided as for a mesh room: ``nbv.scenes.build``), the centres and a floor plan per storey;
-each house room's scene stage takes centre k of it.
+each house room's scene stage takes centre k of it. A procedural house
+(``scenes.procedural_houses``, ``nbv.scenes.procedural_houses``) is generated instead of
+loaded and goes through the same ``house_from_mesh`` into the same folder.
 
 Automatic centres, room by room, on every storey:
 
@@ -121,10 +123,15 @@ def _visible(scene, a: np.ndarray, pts: np.ndarray) -> np.ndarray:
 
 def propose_centres(mesh: trimesh.Trimesh, capture_height_m: float, min_clearance_m: float,
                     max_range_m: float, count: int, min_separation_m: float, where: str,
-                    key: str, scene=None) -> tuple[list[list[float]], list[float]]:
+                    key: str, scene=None,
+                    sight_scene=None) -> tuple[list[list[float]], list[float]]:
     """(centres, storey floor heights): at most ``count`` capture centres of a house,
     room by room on every storey (module docstring). Raises SceneError naming ``key``
-    when no point of any storey can hold the capture sphere."""
+    when no point of any storey can hold the capture sphere.
+
+    sight_scene: an Open3D ``RaycastingScene`` that the same-room test (step 3) sees
+        through instead of ``mesh``'s (a procedural house's walls without its furniture,
+        so that a tall piece does not make a second room); None: ``mesh``'s."""
     from nbv.scenes.build import (
         _MAX_BACKFACE_FRACTION,
         _MIN_HORIZONTAL_HIT_FRACTION,
@@ -173,7 +180,7 @@ def propose_centres(mesh: trimesh.Trimesh, capture_height_m: float, min_clearanc
         centres.append([float(x) for x in c])
         same_room = np.zeros(len(pts), dtype=bool)
         idx = np.flatnonzero(alive & (storey_of == storey_of[i]))
-        same_room[idx] = _visible(scene, c, pts[idx])
+        same_room[idx] = _visible(scene if sight_scene is None else sight_scene, c, pts[idx])
         near = np.linalg.norm(pts - c[None], axis=1) < min_separation_m
         alive &= ~(same_room | near)
     return centres, floors
@@ -201,28 +208,51 @@ class HouseFolder:
 
 def build_house(name: str, params: DataParams, root: str | Path = ".") -> HouseFolder:
     """Load house ``name`` (``scenes.houses.<name>``), decide its winding, and take or
-    propose its centres; every centre passes the checks of a mesh room's given centre."""
-    from nbv.scenes.build import load_user_mesh, min_capture_clearance_m, validate_centre
+    propose its centres (``house_from_mesh``); every centre passes the checks of a mesh
+    room's given centre."""
+    from nbv.scenes.build import load_user_mesh
 
     house: House = params.scenes.houses[name]
-    base = params.base
     key = f"scenes.houses.{name}"
     mesh, raycaster, where, prov = load_user_mesh(house, key, root)
+    return house_from_mesh(name, mesh, params, where=where, key=key, prov=prov,
+                           centres=house.centres, count=house.count,
+                           min_separation_m=house.min_separation_m, raycaster=raycaster)
+
+
+def house_from_mesh(name: str, mesh: trimesh.Trimesh, params: DataParams, *, where: str,
+                    key: str, prov: dict, centres, count: int, min_separation_m: float,
+                    centre_key: str | None = None, winding_key: str | None = "",
+                    raycaster=None, sight_mesh: trimesh.Trimesh | None = None) -> HouseFolder:
+    """The house folder of ``mesh`` (world frame, winding decided): its centres given
+    (a list) or proposed (``"auto"``), each passing a mesh room's given-centre checks, and
+    ``house.json``'s metadata with provenance ``prov``. Errors name ``where`` and ``key``'s
+    leaves; ``centre_key`` (default ``<key>.centres[k]``) and ``winding_key`` (default
+    ``<key>.winding``; None: a generated mesh) the keys that change a centre.
+    ``sight_mesh``: what the same-room test of proposed centres sees (``propose_centres``'s
+    ``sight_scene``); None: ``mesh``."""
+    from nbv.scenes.build import _raycaster, min_capture_clearance_m, validate_centre
+
+    base = params.base
+    raycaster = raycaster or _raycaster(mesh)
+    if winding_key == "":
+        winding_key = f"{key}.winding"
     need = min_capture_clearance_m(base, params.samples.free_margin_m)
-    if house.centres == "auto":
+    if centres == "auto":
         centres, floors = propose_centres(mesh, base.sphere.capture_height_m, need,
-                                          base.depth_max_m, house.count,
-                                          house.min_separation_m, where, key, raycaster)
+                                          base.depth_max_m, count,
+                                          min_separation_m, where, key, raycaster,
+                                          None if sight_mesh is None else _raycaster(sight_mesh))
         chosen = "automatic"
     else:
-        centres, floors = [list(map(float, c)) for c in house.centres], storeys(mesh, raycaster)
+        centres, floors = [list(map(float, c)) for c in centres], storeys(mesh, raycaster)
         chosen = "given"
     for k, c in enumerate(centres):
         validate_centre(mesh, np.asarray(c), need, base.depth_max_m, f"{where} centre {k}",
-                        centre_key=f"{key}.centres[{k}]", winding_key=f"{key}.winding",
+                        centre_key=centre_key or f"{key}.centres[{k}]", winding_key=winding_key,
                         scene=raycaster)
-    meta = {"house": name, **prov, "centres_chosen": chosen, "count": house.count,
-            "min_separation_m": house.min_separation_m,
+    meta = {"house": name, **prov, "centres_chosen": chosen, "count": count,
+            "min_separation_m": min_separation_m,
             "storeys_z_m": [round(f, 6) for f in floors],
             "centres_m": [[round(x, 9) for x in c] for c in centres],
             "rooms": [f"{name}_{k}" for k in range(len(centres))],
@@ -255,13 +285,15 @@ def house_room_scene(room: str, params: DataParams, house_dir: str | Path) -> Sc
     entry = params.scenes.house_rooms[room]
     house = read_house(house_dir)
     n = len(house.centres)
+    generated = params.scenes.house_is_procedural(entry.house)
+    hkey = f"scenes.{'procedural_houses' if generated else 'houses'}.{entry.house}"
     if not 0 <= entry.centre < n:
         raise SceneError(
             f"scenes.house_rooms.{room}.centre: {entry.centre}, but house {entry.house!r} has "
             f"{n} centre(s) ({Path(house_dir) / HOUSE_META}: rooms {house.meta['rooms']}); "
-            f"remove the room, or " + (f"raise scenes.houses.{entry.house}.count"
+            f"remove the room, or " + (f"raise {hkey}.count"
                                        if house.meta.get("centres_chosen") == "automatic"
-                                       else f"add to scenes.houses.{entry.house}.centres"))
+                                       else f"add to {hkey}.centres"))
     if house.meta["house"] != entry.house:
         raise SceneError(f"{Path(house_dir) / HOUSE_META}: house {house.meta['house']!r}, "
                          f"but scenes.house_rooms.{room}.house is {entry.house!r}")
@@ -270,8 +302,9 @@ def house_room_scene(room: str, params: DataParams, house_dir: str | Path) -> Sc
     centre = house.centres[entry.centre]
     validate_centre(house.mesh, centre, min_capture_clearance_m(params.base,
                     params.samples.free_margin_m), params.base.depth_max_m,
-                    f"house room {room}", centre_key=f"scenes.houses.{entry.house}.centres",
-                    winding_key=f"scenes.houses.{entry.house}.winding")
+                    f"house room {room}",
+                    centre_key=f"{hkey}.seed" if generated else f"{hkey}.centres",
+                    winding_key=None if generated else f"{hkey}.winding")
     prov = {**{k: v for k, v in house.meta.items() if k not in ("centres_m", "rooms")},
             "room": room, "house_centre": entry.centre,
             "centre_m": house.meta["centres_m"][entry.centre]}

@@ -1,0 +1,345 @@
+"""The exploration benchmark that can tell (docs/results-benchmark.md): rooms of three
+kinds in three sets, DAgger's aggregate over three on-policy rounds with value targets,
+and "ours" chosen on the validation rooms, as one DVC experiment per training seed.
+
+    .venv/bin/python scripts/benchmark.py [--seeds 0 [1 2]] [--name benchmark] [--temp]
+                                          [--dry] [--set KEY=VALUE ...]
+    .venv/bin/python scripts/benchmark.py --export [--seeds 0 1 2] [--baseline REV]
+    make benchmark [SEEDS="0 1 2"]
+
+The rooms (all seeded, none in two sets):
+
+* training: the default room_000 to room_002 and six more procedural rooms
+  (``room_100`` ... ``room_105``): single rooms only, so every house kind below is a kind
+  the models never trained on (the leave-one-kind-out score);
+* validation: three procedural rooms (``room_300`` ...) and the rooms of one procedural
+  house (``house_410``, at most four);
+* test: fifteen procedural rooms (the default room_003 to room_005 and ``room_200`` ...
+  ``room_211``, rect and L), the rooms of three procedural houses (``house_400`` ..., at most four
+  each)
+  and the MORSE apartment taken as a house (``morse_house``, ``centres: auto``).
+
+A house's rooms are its proposed capture centres, counted here before the experiment
+runs (``nbv.scenes.procedural_houses``, ``nbv.scenes.houses``: the houses stages' own
+functions), so the configuration lists exactly the rooms the stages will write.
+
+The recipe (``RECIPE``): the paper-recipe CNNDepth (CombGain's), CNN5D and CNN5DVisits
+(CNN5D with the visited views as a sixth channel); three on-policy rounds of CNN5D
+(``{r1: r0, r2: r1, r3: r2}``) with DAgger's aggregate (``onpolicy.aggregate: all``:
+every sample kept, ``onpolicy.share`` a sampling weight), the expert mixed into the
+learner's runs at beta_r = 0.5 ** (r - 1), and value targets over 10 moves
+(``train.target: value``, ``train.value_horizon: 10``); every hand-made strategy and
+every learned model explored on the validation and the test rooms, ``explore.ours:
+null`` chosen on validation (``quality.ours_chosen_on: validation``).
+
+``--seeds``: one experiment per training seed (``train.seed``: the weights, dropout,
+shuffles and the on-policy start views), named ``<name>-s<seed>``; DVC's run cache
+keeps what the seeds share (the rooms, the datasets). ``--temp`` runs each in a
+temporary copy of the workspace (``dvc exp run --temp``); by default it runs in the
+workspace, as ``dvc exp run`` does. ``--export`` reads the experiments' results
+(``dvc.api.read`` at their commits) into ``eval/benchmark/`` (tracked): per seed the
+test and validation reports, and ``summary.json`` / ``summary.md`` with the quality
+figures per seed and their mean and spread over seeds. ``--dry`` prints the overrides
+and checks them (``nbv.common.config.load_params``) without running anything. The last
+line printed is one line of JSON.
+
+On a Dask cluster (``cluster.scheduler``, docs/scaling.md) the renders, samples and
+exploration runs of the experiment spread over its workers: pass
+``--set cluster.scheduler=tcp://host:8786``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "scripts"))
+
+from large import check, experiment_commit  # noqa: E402
+
+BIN = os.path.dirname(sys.executable)  # the venv's dvc runs the stages, as in make
+os.environ["PATH"] = f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}"
+os.environ.setdefault("NUMBA_THREADING_LAYER", "omp")
+
+TRAIN_EXTRA = {f"room_{100 + k}": {"seed": 100 + k, "shape": "auto"} for k in range(6)}
+TEST_PROCEDURAL = {f"room_{200 + k}": {"seed": 200 + k, "shape": "rect" if k % 2 == 0 else "L"}
+                   for k in range(12)}
+TEST_DEFAULT = ("room_003", "room_004", "room_005")
+"""The default held-out procedural rooms, kept among the test rooms."""
+VALIDATION_PROCEDURAL = {f"room_{300 + k}": {"seed": 300 + k, "shape": "auto"} for k in range(3)}
+TEST_HOUSES = {f"house_{400 + k}": {"seed": 400 + k, "count": 4} for k in range(3)}
+VALIDATION_HOUSES = {"house_410": {"seed": 410, "count": 4}}
+MESH_HOUSES = {"morse_house": {"path": "tests/data/morse_apartment.ply", "up_axis": "z",
+                               "unit_scale": 1.0, "winding": "auto", "centres": "auto",
+                               "count": 4}}
+"""The MORSE apartment (the default mesh room ``morse``) taken as a house: its rooms."""
+ROUNDS = {"r1": "r0", "r2": "r1", "r3": "r2"}
+LEARNED = ("CNN5D", "CNN5DVisits", *(f"CNN5D@{r}" for r in ROUNDS))
+RECIPE = {
+    "train.models": "[CNNDepth,CNN5D,CNN5DVisits]",
+    "train.target": "value",
+    "train.value_horizon": "10",
+    "onpolicy.aggregate": "all",
+    "onpolicy.beta": "0.5",
+    "onpolicy.model": "CNN5D",
+    "explore.strategies": ("[Random,BaseGain,Count,OracleDepth,OracleDepth2,OracleDepth3,"
+                           f"CombGain,{','.join(LEARNED)}]"),
+    "explore.ours": "null",
+    "evaluate.unseen_rooms": "[]",
+}
+"""What the benchmark sets besides the rooms (module docstring)."""
+EXPORT = ("eval/exploration/metrics.json", "eval/exploration/paired.json",
+          "eval/exploration/findings.md",
+          "eval/exploration/timing.md", "eval/exploration/coverage.png",
+          "eval/exploration/final.png", "eval/exploration/validation/metrics.json",
+          "eval/exploration/validation/table.md",
+          *(f"metrics/train_onpolicy/{r}/metrics.json" for r in ROUNDS),
+          *(f"metrics/dataset_onpolicy/{r}.json" for r in ROUNDS),
+          *(f"data/onpolicy/{r}/summary.json" for r in ROUNDS))
+"""The files of each experiment copied into ``--out/seed_<k>/`` (same relative paths)."""
+
+
+def _dict(d: dict) -> str:
+    """A mapping as one Hydra override value: ``{seed:200,shape:rect}``."""
+    return "{" + ",".join(f"{k}:{v}" for k, v in d.items()) + "}"
+
+
+def house_rooms(raw: dict, houses: dict, procedural: bool) -> list[str]:
+    """The rooms (``<house>_<k>``) of ``houses`` as the houses stages will propose them:
+    the stages' own functions on ``raw`` (params.yaml as a mapping) with the houses added."""
+    from nbv.common.config_data import DataParams, from_dict
+    from nbv.scenes.houses import build_house
+    from nbv.scenes.procedural_houses import build_procedural_house
+
+    raw = json.loads(json.dumps(raw))
+    raw["scenes"]["procedural_houses" if procedural else "houses"].update(houses)
+    data = from_dict(DataParams, {k: raw[k] for k in raw if k in
+                                  ("base", "rooms", "scenes", "render", "samples", "cluster")})
+    out = []
+    for name in houses:
+        house = build_procedural_house(name, data) if procedural else build_house(name, data, ROOT)
+        out += list(house.meta["rooms"])
+    return out
+
+
+def room_sets(raw: dict) -> dict[str, list[str]]:
+    """{train, validation, test, houses...}: the benchmark's rooms (module docstring)."""
+    test_houses = house_rooms(raw, TEST_HOUSES, True)
+    val_houses = house_rooms(raw, VALIDATION_HOUSES, True)
+    mesh_house = house_rooms(raw, MESH_HOUSES, False)
+    return {"train": [*raw["dataset"]["train_rooms"], *TRAIN_EXTRA],
+            "validation": [*VALIDATION_PROCEDURAL, *val_houses],
+            "test": [*TEST_DEFAULT, *TEST_PROCEDURAL, *test_houses, *mesh_house],
+            "house_rooms": [*test_houses, *val_houses, *mesh_house]}
+
+
+def overrides(raw: dict, sets: dict[str, list[str]], seed: int) -> list[str]:
+    """The ``-S`` overrides of training seed ``seed``, in order."""
+    new_rooms = [*TRAIN_EXTRA, *TEST_PROCEDURAL, *VALIDATION_PROCEDURAL, *sets["house_rooms"]]
+    clash = set(new_rooms) & set(raw["rooms"])
+    if clash:
+        raise SystemExit(f"error: params.yaml already lists rooms {sorted(clash)}")
+    out = [f"rooms=[{','.join([*raw['rooms'], *new_rooms])}]",
+           f"dataset.train_rooms=[{','.join(sets['train'])}]",
+           f"explore.rooms=[{','.join(sets['test'])}]",
+           f"explore.validation_rooms=[{','.join(sets['validation'])}]"]
+    for rooms in (TRAIN_EXTRA, TEST_PROCEDURAL, VALIDATION_PROCEDURAL):
+        out += [f"+scenes.procedural_rooms.{r}={_dict(v)}" for r, v in rooms.items()]
+    out += [f"+scenes.procedural_houses.{h}={_dict(v)}"
+            for h, v in {**TEST_HOUSES, **VALIDATION_HOUSES}.items()]
+    out += [f"+scenes.houses.{h}={_dict(v)}" for h, v in MESH_HOUSES.items()]
+    for r in sets["house_rooms"]:
+        house, k = r.rsplit("_", 1)
+        out.append(f"+scenes.house_rooms.{r}={{house:{house},centre:{k}}}")
+    out += ["~onpolicy.rounds", f"+onpolicy.rounds={_dict(ROUNDS)}"]
+    out += [f"{k}={v}" for k, v in RECIPE.items()]
+    return out + [f"train.seed={seed}"]
+
+
+def run_seed(name: str, ovr: list[str], temp: bool) -> float:
+    cmd = ["dvc", "exp", "run", *(["--temp"] if temp else []), "-n", name,
+           *(x for o in ovr for x in ("-S", o))]
+    print(f"$ dvc exp run {'--temp ' if temp else ''}-n {name} ({len(ovr)} overrides)",
+          flush=True)
+    t0 = time.perf_counter()
+    subprocess.run(cmd, cwd=ROOT, check=True)
+    return time.perf_counter() - t0
+
+
+# --------------------------------------------------------------------------- #
+# Export
+# --------------------------------------------------------------------------- #
+QUALITY = ("test_rooms", "room_kinds", "validation_rooms", "ours", "ours_chosen_on",
+           "ours_final", "ours_auc", "od2_final", "od2_auc", "count_auc", "basegain_final",
+           "ours_minus_od2_auc", "ours_minus_od2_auc_se", "ours_minus_count_auc",
+           "ours_minus_count_auc_se", "ours_median_ms")
+"""The quality keys the summary carries (the explore stage's ``quality`` section)."""
+HANDMADE = ("Random", "BaseGain", "Count", "OracleDepth", "OracleDepth2", "OracleDepth3",
+            "CombGain")
+
+
+def seed_summary(report: dict, paired: dict, validation: dict, train_kinds: set[str]) -> dict:
+    """One seed's figures: the quality section, ours paired with every hand-made
+    strategy (pooled and per kind), the leave-one-kind-out score (the test kinds no
+    training room has) and the validation ranking that chose ours."""
+    q = report["quality"]
+    ours = q["ours"]
+    out = {k: q.get(k) for k in QUALITY}
+    out["ours_vs"] = {kind: {b: p for b, p in paired[kind].get(ours, {}).items()}
+                      for kind in paired}
+    loko = {}
+    for kind, entry in report.get("by_kind", {}).items():
+        if kind == "pooled" or kind in train_kinds:
+            continue
+        S = entry["strategies"]
+        loko[kind] = {"rooms": len(entry["rooms"]),
+                      **{f"{who}_{m}": S[name][f"{m}_mean"] if name in S else None
+                         for who, name in (("ours", ours), ("basegain", "BaseGain"))
+                         for m in ("final", "auc")}}
+    out["leave_one_kind_out"] = loko
+    out["validation_ranking"] = validation.get("ranking", [])
+    out["strategies"] = {n: {"final": s["final_mean"], "auc": s["auc_mean"]}
+                         for n, s in report["strategies"].items()}
+    return out
+
+
+def over_seeds(per_seed: dict[str, dict]) -> dict:
+    """Mean and standard deviation over seeds of every numeric quality figure."""
+    out = {}
+    for k in ("ours_final", "ours_auc", "od2_final", "od2_auc", "count_auc",
+              "basegain_final", "ours_minus_od2_auc", "ours_minus_count_auc",
+              "ours_median_ms"):
+        v = [s[k] for s in per_seed.values() if s.get(k) is not None]
+        if v:
+            out[k] = {"mean": round(float(np.mean(v)), 6),
+                      "std": round(float(np.std(v, ddof=1)), 6) if len(v) > 1 else None,
+                      "seeds": len(v)}
+    return out
+
+
+def _f(x, d=3) -> str:
+    return "-" if x is None else f"{x:.{d}f}"
+
+
+def summary_markdown(sm: dict) -> str:
+    lines = [f"# The benchmark (`{sm['name']}`, baseline {sm['baseline'][:7]})", "",
+             f"Seeds: {', '.join(sm['per_seed'])}. Wall time per seed: "
+             + ", ".join(f"{k}: {_f(w / 60 if w else None, 1)} min"
+                         for k, w in sm["wall_s"].items()) + ".", ""]
+    for seed, s in sm["per_seed"].items():
+        kinds = ", ".join(f"{k}: {n}" for k, n in s["room_kinds"].items())
+        lines += [f"## Seed {seed}", "",
+                  f"{s['test_rooms']} test rooms ({kinds}), "
+                  f"{s['validation_rooms']} validation rooms. Ours: **{s['ours']}**, chosen on "
+                  f"{s['ours_chosen_on']} (median decision {_f(s['ours_median_ms'], 2)} ms).", "",
+                  "| | final | AUC |", "|---|---|---|"]
+        for n, e in s["strategies"].items():
+            lines.append(f"| {n} | {_f(e['final'])} | {_f(e['auc'])} |")
+        lines += ["", "Ours minus each hand-made strategy (paired over the same rooms and "
+                  "starts; SE clustered by room), per kind and pooled:", "",
+                  "| kind | vs | final | SE | AUC | SE |", "|---|---|---|---|---|---|"]
+        for kind, vs in s["ours_vs"].items():
+            for b, p in vs.items():
+                lines.append(f"| {kind} | {b} | {_f(p['final_mean'])} | {_f(p['final_se_rooms'])} "
+                             f"| {_f(p['auc_mean'])} | {_f(p['auc_se_rooms'])} |")
+        if s["leave_one_kind_out"]:
+            lines += ["", "Kinds no training room has (leave one kind out):", "",
+                      "| kind | rooms | ours final | BaseGain final | ours AUC | BaseGain AUC |",
+                      "|---|---|---|---|---|---|"]
+            for kind, e in s["leave_one_kind_out"].items():
+                lines.append(f"| {kind} | {e['rooms']} | {_f(e['ours_final'])} | "
+                             f"{_f(e['basegain_final'])} | {_f(e['ours_auc'])} | "
+                             f"{_f(e['basegain_auc'])} |")
+        lines += ["", "Validation ranking (mean AUC) that chose ours:", ""]
+        lines += [f"{i + 1}. {r['model']}: AUC {_f(r['auc_mean'])}, final {_f(r['final_mean'])}"
+                  for i, r in enumerate(s["validation_ranking"])]
+        lines.append("")
+    if len(sm["per_seed"]) > 1:
+        lines += ["## Over seeds", "", "| figure | mean | std | seeds |", "|---|---|---|---|"]
+        lines += [f"| {k} | {_f(v['mean'])} | {_f(v['std'])} | {v['seeds']} |"
+                  for k, v in sm["over_seeds"].items()]
+    return "\n".join(lines) + "\n"
+
+
+def export(name: str, seeds: list[int], baseline: str, out_dir: Path,
+           wall_s: dict[str, float | None]) -> dict:
+    import dvc.api
+
+    per_seed = {}
+    for seed in seeds:
+        commit = experiment_commit(f"{name}-s{seed}", baseline)
+        files = {}
+        for f in EXPORT:
+            files[f] = dvc.api.read(f, repo=str(ROOT), rev=commit, mode="rb")
+            path = out_dir / f"seed_{seed}" / f
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(files[f])
+        params = yaml.safe_load(dvc.api.read("params.yaml", repo=str(ROOT), rev=commit))
+        kinds = json.loads(files["eval/exploration/metrics.json"]).get("room_kinds", {})
+        train_kinds = {kinds.get(r, "procedural") for r in params["dataset"]["train_rooms"]}
+        per_seed[str(seed)] = {"experiment_commit": commit, **seed_summary(
+            json.loads(files["eval/exploration/metrics.json"]),
+            json.loads(files["eval/exploration/paired.json"])["paired"],
+            json.loads(files["eval/exploration/validation/metrics.json"]), train_kinds)}
+    sm = {"name": name, "baseline": baseline, "wall_s": wall_s, "seeds": len(per_seed),
+          "per_seed": per_seed, "over_seeds": over_seeds(per_seed)}
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "summary.json").write_text(json.dumps(sm, indent=2) + "\n")
+    (out_dir / "summary.md").write_text(summary_markdown(sm))
+    print((out_dir / "summary.md").read_text())
+    return sm
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--seeds", type=int, nargs="+", default=[0], help="training seeds (train.seed)")
+    p.add_argument("--name", default="benchmark", help="experiments are <name>-s<seed>")
+    p.add_argument("--temp", action="store_true", help="dvc exp run --temp")
+    p.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE",
+                   help="more -S overrides, applied last")
+    p.add_argument("--dry", action="store_true", help="print and check; run nothing")
+    p.add_argument("--out", type=Path, default=ROOT / "eval" / "benchmark")
+    p.add_argument("--export", action="store_true",
+                   help="only write the results of experiments already run")
+    p.add_argument("--baseline", default="HEAD", help="--export: the commit they ran from")
+    args = p.parse_args(argv)
+    raw = yaml.safe_load((ROOT / "params.yaml").read_text())
+    baseline = subprocess.run(["git", "rev-parse", args.baseline], cwd=ROOT, check=True,
+                              capture_output=True, text=True).stdout.strip()
+    wall: dict[str, float | None] = {}
+    if not args.export:
+        sets = room_sets(raw)
+        print(f"benchmark rooms: {len(sets['train'])} training, {len(sets['validation'])} "
+              f"validation, {len(sets['test'])} test", flush=True)
+        for seed in args.seeds:
+            ovr = overrides(raw, sets, seed) + list(args.set)
+            check(ovr)
+            if args.dry:
+                print("\n".join(ovr))
+                continue
+            wall[str(seed)] = run_seed(f"{args.name}-s{seed}", ovr, args.temp)
+        if args.dry:
+            print(json.dumps({"name": args.name, "seeds": args.seeds, "dry": True,
+                              "rooms": {k: len(v) for k, v in sets.items()}}))
+            return
+    else:
+        previous = args.out / "summary.json"
+        if previous.is_file():
+            wall = json.loads(previous.read_text()).get("wall_s", {})
+    sm = export(args.name, args.seeds, baseline, args.out, wall)
+    print(json.dumps({"name": args.name, "seeds": args.seeds, "wall_s": sm["wall_s"],
+                      "ours": {k: s["ours"] for k, s in sm["per_seed"].items()}}))
+
+
+if __name__ == "__main__":
+    main()
