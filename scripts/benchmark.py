@@ -99,6 +99,7 @@ RECIPE = {
 }
 """What the benchmark sets besides the rooms (module docstring)."""
 EXPORT = ("eval/exploration/metrics.json", "eval/exploration/paired.json",
+          "eval/exploration/timing.json",
           "eval/exploration/findings.md",
           "eval/exploration/timing.md", "eval/exploration/coverage.png",
           "eval/exploration/final.png", "eval/exploration/validation/metrics.json",
@@ -182,19 +183,23 @@ def run_seed(name: str, ovr: list[str], temp: bool) -> float:
 QUALITY = ("test_rooms", "room_kinds", "validation_rooms", "ours", "ours_chosen_on",
            "ours_final", "ours_auc", "od2_final", "od2_auc", "count_auc", "basegain_final",
            "ours_minus_od2_auc", "ours_minus_od2_auc_se", "ours_minus_count_auc",
-           "ours_minus_count_auc_se", "ours_median_ms")
-"""The quality keys the summary carries (the explore stage's ``quality`` section)."""
+           "ours_minus_count_auc_se")
+"""The quality keys the summary carries (the explore stage's ``quality`` section; ours'
+median decision time, ``ours_median_ms``, is timing.json's: measured, not a function of
+the inputs)."""
 HANDMADE = ("Random", "BaseGain", "Count", "OracleDepth", "OracleDepth2", "OracleDepth3",
             "CombGain")
 
 
-def seed_summary(report: dict, paired: dict, validation: dict, train_kinds: set[str]) -> dict:
+def seed_summary(report: dict, paired: dict, validation: dict, train_kinds: set[str],
+                 timing: dict | None = None) -> dict:
     """One seed's figures: the quality section, ours paired with every hand-made
     strategy (pooled and per kind), the leave-one-kind-out score (the test kinds no
     training room has) and the validation ranking that chose ours."""
     q = report["quality"]
     ours = q["ours"]
     out = {k: q.get(k) for k in QUALITY}
+    out["ours_median_ms"] = (timing or {}).get(ours, {}).get("median_ms")
     out["ours_vs"] = {kind: {b: p for b, p in paired[kind].get(ours, {}).items()}
                       for kind in paired}
     loko = {}
@@ -290,7 +295,8 @@ def export(name: str, seeds: list[int], baseline: str, out_dir: Path,
         per_seed[str(seed)] = {"experiment_commit": commit, **seed_summary(
             json.loads(files["eval/exploration/metrics.json"]),
             json.loads(files["eval/exploration/paired.json"])["paired"],
-            json.loads(files["eval/exploration/validation/metrics.json"]), train_kinds)}
+            json.loads(files["eval/exploration/validation/metrics.json"]), train_kinds,
+            json.loads(files["eval/exploration/timing.json"]))}
     sm = {"name": name, "baseline": baseline, "wall_s": wall_s, "seeds": len(per_seed),
           "per_seed": per_seed, "over_seeds": over_seeds(per_seed)}
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -972,7 +972,7 @@ def test_ours_is_chosen_on_the_validation_rooms():
     assert q["ours_minus_od2_auc"] == pytest.approx(-0.15)   # (0.6 - 0.9) / 2 per run
     assert q["ours_minus_count_auc"] == pytest.approx(-0.05)  # -0.1, +0.0 -> -0.05
     assert q["ours_minus_count_auc_se"] is None                # one test room: no clustered SE
-    assert (q["od2_auc"], q["count_auc"]) == (0.45, 0.35) and q["ours_median_ms"] == 1.0
+    assert (q["od2_auc"], q["count_auc"]) == (0.45, 0.35) and "ours_median_ms" not in q
     assert (q["test_rooms"], q["validation_rooms"], q["room_kinds"]) == (1, 1, {"procedural": 1})
     assert pick_ours(V, None)[0] == "CNN5D@r1"                # test rule: the on-policy model
     q = quality(S, test, None, {"runs_per_strategy": 2, "rooms": ["t"]})

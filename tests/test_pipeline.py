@@ -226,13 +226,14 @@ def test_adding_a_room_runs_its_stages_and_the_whole_dataset_readers(project):
     stages run, and so do the stages that read whole folders (``dataset``,
     ``dataset_onpolicy@r1`` and ``evaluate`` read data/samples, ``explore`` and
     ``onpolicy@r1`` data/scenes, data/renders and data/samples), because those folders
-    changed. What they write is the same (the new room is not a training room), so no
-    model is retrained."""
+    changed (and ``explore`` reads the rooms' kinds from ``scenes``). What they write is
+    the same (the new room is not a training room), so no model is retrained."""
     p = yaml.safe_load((project / "params.yaml").read_text())
     p["scenes"]["procedural_rooms"]["room_009"] = {"seed": 9, "shape": "L"}
     p["rooms"].append("room_009")
     (project / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
-    assert _changed_stages(project) == ["render@room_009", "samples@room_009",
+    # explore reads the rooms' kinds (scenes), so its parameters changed too
+    assert _changed_stages(project) == ["explore", "render@room_009", "samples@room_009",
                                         "scenes_procedural@room_009"]
     out = _run(["dvc", "repro"], project)
     assert _ran_stages(out) == ["dataset", "dataset_onpolicy@r1", "evaluate", "explore",

@@ -148,7 +148,6 @@ def quality(summaries: dict[str, StrategySummary], episodes: list[Episode], ours
         "ours_chosen_by": why,
         "revisits": context.get("revisits", "allow"),
         "ours_chosen_on": chosen_on(ours, validation),
-        "ours_median_ms": _r(S[name].median_ms, 4) if name in S else None,
         "od2_auc": _r(S["OracleDepth2"].auc_mean) if "OracleDepth2" in S else None,
         "count_auc": _r(S["Count"].auc_mean) if "Count" in S else None,
         "ours_minus_od2_auc": _r(pd_od2.auc_mean) if pd_od2 else None,
