@@ -106,7 +106,7 @@ EXPORT = ("eval/exploration/metrics.json", "eval/exploration/paired.json",
           "eval/exploration/validation/table.md",
           *(f"metrics/train_onpolicy/{r}/metrics.json" for r in ROUNDS),
           *(f"metrics/dataset_onpolicy/{r}.json" for r in ROUNDS),
-          *(f"data/onpolicy/{r}/summary.json" for r in ROUNDS))
+          *(f"data/onpolicy/{r}/{r}/summary.json" for r in ROUNDS))
 """The files of each experiment copied into ``--out/seed_<k>/`` (same relative paths)."""
 
 
