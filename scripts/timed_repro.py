@@ -22,7 +22,8 @@ from pathlib import Path
 RUNNING = re.compile(r"Running stage '([^']+)'")
 ROOMS = "rooms: scenes, renders, samples"
 PHASES = {  # stage (the name before "@") -> phase, in pipeline order
-    "scenes_procedural": ROOMS, "scenes_mesh": ROOMS, "houses": ROOMS, "scenes_house": ROOMS,
+    "scenes_procedural": ROOMS, "scenes_mesh": ROOMS, "houses": ROOMS,
+    "houses_procedural": ROOMS, "scenes_house": ROOMS,
     "render": ROOMS, "samples": ROOMS, "dataset": "dataset", "train": "models (train)",
     "onpolicy_start": "on-policy rounds", "onpolicy": "on-policy rounds",
     "dataset_onpolicy": "on-policy rounds", "train_onpolicy": "on-policy rounds",
