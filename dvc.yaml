@@ -284,7 +284,6 @@ stages:
         - train.patience
         - train.select
         - train.optimizer
-        - train.value_horizon
         - samples.map_fov_deg
         - samples.map_step_deg
         - samples.lookahead

@@ -28,7 +28,15 @@ scenes:
     n_furniture: [6, 10]     # pieces per room (inclusive)
     wall_thickness_m: 0.1
     clearance_m: 0.6         # free space around the capture centre
-  procedural_rooms:          # name: {seed, shape: auto | rect | L}
+                             # columns: 0, partitions: 0 (defaults, left out): free-standing
+                             # columns / partition walls with a gap in every room
+  procedural_rooms:          # name: {seed, shape: auto (rect or L) | rect | L | U | T | plus}
+                             # and optional overrides of scenes.procedural (null = shared):
+                             # side_m (within 2.5..40), height_m (2.2..6), n_furniture
+                             # (0..40), columns (0..16), partitions (0..6) (docs/scenes.md
+                             # "Shapes, per-room settings, columns and partitions"); e.g.
+                             # hall: {seed: 10, shape: rect, side_m: [10, 40], height_m: [4, 6], columns: 8}
+                             # room_u: {seed: 11, shape: U, partitions: 1, n_furniture: [0, 0]}
     room_000: {seed: 0, shape: rect}
     room_001: {seed: 1, shape: L}
     room_002: {seed: 2, shape: auto}

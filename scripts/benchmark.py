@@ -34,14 +34,18 @@ null`` chosen on validation (``quality.ours_chosen_on: validation``).
 
 ``--seeds``: one experiment per training seed (``train.seed``: the weights, dropout,
 shuffles and the on-policy start views), named ``<name>-s<seed>``; DVC's run cache
-keeps what the seeds share (the rooms, the datasets). ``--temp`` runs each in a
-temporary copy of the workspace (``dvc exp run --temp``); by default it runs in the
-workspace, as ``dvc exp run`` does. ``--export`` reads the experiments' results
-(``dvc.api.read`` at their commits) into ``eval/benchmark/`` (tracked): per seed the
-test and validation reports, and ``summary.json`` / ``summary.md`` with the quality
-figures per seed and their mean and spread over seeds. ``--dry`` prints the overrides
-and checks them (``nbv.common.config.load_params``) without running anything. The last
-line printed is one line of JSON.
+keeps what the seeds share (the rooms, the datasets). Each runs in a temporary copy of
+the workspace (``dvc exp run --temp``: the workspace is left as it is);
+``--workspace`` runs in the workspace itself (``dvc exp run``), which keeps the
+experiment's outputs there and leaves ``params.yaml`` holding its parameters (the
+overrides are always made on the baseline commit's ``params.yaml``). Afterwards, and
+with ``--export`` alone, the experiments' results are read (``dvc.api.read`` at their
+commits) into ``eval/benchmark/`` (tracked): per seed the test and validation reports,
+and ``summary.json`` / ``summary.md`` with the quality figures per seed and their mean
+and spread over seeds; the seeds of an earlier summary are kept (run ``SEEDS=1`` after
+``SEEDS=0`` and the summary holds both). ``--dry`` prints the overrides and checks them
+(``nbv.common.config.load_params``) without running anything. The last line printed is
+one line of JSON.
 
 On a Dask cluster (``cluster.scheduler``, docs/scaling.md) the renders, samples and
 exploration runs of the experiment spread over its workers: pass
@@ -55,6 +59,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -66,6 +71,8 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "scripts"))
 
 from large import check, experiment_commit  # noqa: E402
+
+from nbv.common.config import load_params  # noqa: E402
 
 BIN = os.path.dirname(sys.executable)  # the venv's dvc runs the stages, as in make
 os.environ["PATH"] = f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}"
@@ -117,7 +124,8 @@ def _dict(d: dict) -> str:
 
 def house_rooms(raw: dict, houses: dict, procedural: bool) -> list[str]:
     """The rooms (``<house>_<k>``) of ``houses`` as the houses stages will propose them:
-    the stages' own functions on ``raw`` (params.yaml as a mapping) with the houses added."""
+    the stages' own functions on ``raw`` (the baseline's params.yaml as a mapping) with the
+    houses added (``--set`` overrides of the scenes or the sphere are not seen here)."""
     from nbv.common.config_data import DataParams, from_dict
     from nbv.scenes.houses import build_house
     from nbv.scenes.procedural_houses import build_procedural_house
@@ -167,7 +175,7 @@ def overrides(raw: dict, sets: dict[str, list[str]], seed: int) -> list[str]:
     return out + [f"train.seed={seed}"]
 
 
-def run_seed(name: str, ovr: list[str], temp: bool) -> float:
+def run_seed(name: str, ovr: list[str], temp: bool = True) -> float:
     cmd = ["dvc", "exp", "run", *(["--temp"] if temp else []), "-n", name,
            *(x for o in ovr for x in ("-S", o))]
     print(f"$ dvc exp run {'--temp ' if temp else ''}-n {name} ({len(ovr)} overrides)",
@@ -277,21 +285,26 @@ def summary_markdown(sm: dict) -> str:
 
 
 def export(name: str, seeds: list[int], baseline: str, out_dir: Path,
-           wall_s: dict[str, float | None]) -> dict:
+           wall_s: dict[str, float | None], known: dict[str, str] | None = None) -> dict:
+    """Each seed's files into ``out_dir/seed_<k>/`` and the summary; ``known``: the
+    experiment commits of seeds an earlier summary holds (exported again from there)."""
     import dvc.api
 
     per_seed = {}
     for seed in seeds:
-        commit = experiment_commit(f"{name}-s{seed}", baseline)
+        commit = (known or {}).get(str(seed)) or experiment_commit(f"{name}-s{seed}", baseline)
         files = {}
         for f in EXPORT:
             files[f] = dvc.api.read(f, repo=str(ROOT), rev=commit, mode="rb")
             path = out_dir / f"seed_{seed}" / f
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_bytes(files[f])
-        params = yaml.safe_load(dvc.api.read("params.yaml", repo=str(ROOT), rev=commit))
-        kinds = json.loads(files["eval/exploration/metrics.json"]).get("room_kinds", {})
-        train_kinds = {kinds.get(r, "procedural") for r in params["dataset"]["train_rooms"]}
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "params.yaml"
+            path.write_text(dvc.api.read("params.yaml", repo=str(ROOT), rev=commit))
+            params = load_params(path)
+        train_kinds = {params.explore.room_kind(r, params.scenes)
+                       for r in params.dataset.train_rooms}
         per_seed[str(seed)] = {"experiment_commit": commit, **seed_summary(
             json.loads(files["eval/exploration/metrics.json"]),
             json.loads(files["eval/exploration/paired.json"])["paired"],
@@ -310,7 +323,8 @@ def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seeds", type=int, nargs="+", default=[0], help="training seeds (train.seed)")
     p.add_argument("--name", default="benchmark", help="experiments are <name>-s<seed>")
-    p.add_argument("--temp", action="store_true", help="dvc exp run --temp")
+    p.add_argument("--workspace", action="store_true",
+                   help="dvc exp run in the workspace itself (default: --temp)")
     p.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE",
                    help="more -S overrides, applied last")
     p.add_argument("--dry", action="store_true", help="print and check; run nothing")
@@ -319,10 +333,14 @@ def main(argv=None) -> None:
                    help="only write the results of experiments already run")
     p.add_argument("--baseline", default="HEAD", help="--export: the commit they ran from")
     args = p.parse_args(argv)
-    raw = yaml.safe_load((ROOT / "params.yaml").read_text())
     baseline = subprocess.run(["git", "rev-parse", args.baseline], cwd=ROOT, check=True,
                               capture_output=True, text=True).stdout.strip()
-    wall: dict[str, float | None] = {}
+    raw = yaml.safe_load(subprocess.run(["git", "show", f"{baseline}:params.yaml"], cwd=ROOT,
+                                        check=True, capture_output=True, text=True).stdout)
+    previous = args.out / "summary.json"
+    earlier = json.loads(previous.read_text()) if previous.is_file() else {}
+    wall: dict[str, float | None] = dict(earlier.get("wall_s", {}))
+    seeds = sorted({*args.seeds, *(int(k) for k in earlier.get("per_seed", {}))})
     if not args.export:
         sets = room_sets(raw)
         print(f"benchmark rooms: {len(sets['train'])} training, {len(sets['validation'])} "
@@ -333,17 +351,15 @@ def main(argv=None) -> None:
             if args.dry:
                 print("\n".join(ovr))
                 continue
-            wall[str(seed)] = run_seed(f"{args.name}-s{seed}", ovr, args.temp)
+            wall[str(seed)] = run_seed(f"{args.name}-s{seed}", ovr, not args.workspace)
         if args.dry:
             print(json.dumps({"name": args.name, "seeds": args.seeds, "dry": True,
                               "rooms": {k: len(v) for k, v in sets.items()}}))
             return
-    else:
-        previous = args.out / "summary.json"
-        if previous.is_file():
-            wall = json.loads(previous.read_text()).get("wall_s", {})
-    sm = export(args.name, args.seeds, baseline, args.out, wall)
-    print(json.dumps({"name": args.name, "seeds": args.seeds, "wall_s": sm["wall_s"],
+    known = {k: v["experiment_commit"] for k, v in earlier.get("per_seed", {}).items()
+             if int(k) not in args.seeds or args.export}
+    sm = export(args.name, seeds, baseline, args.out, wall, known)
+    print(json.dumps({"name": args.name, "seeds": seeds, "wall_s": sm["wall_s"],
                       "ours": {k: s["ours"] for k, s in sm["per_seed"].items()}}))
 
 

@@ -45,12 +45,19 @@ def test_three_disjoint_room_sets_of_three_kinds(configured):
 
 
 def test_the_recipe_is_the_one_documented(configured):
+    """What docs/results-benchmark.md says the benchmark runs is what it runs."""
     _, params = configured
-    assert list(params.onpolicy.rounds) == ["r1", "r2", "r3"]
-    assert params.onpolicy.aggregate == "all" and params.onpolicy.beta == 0.5
-    assert params.train.target == "value" and params.train.value_horizon == 10
+    doc = (ROOT / "docs" / "results-benchmark.md").read_text()
+    for key, value in (("onpolicy.aggregate", params.onpolicy.aggregate),
+                       ("onpolicy.beta", params.onpolicy.beta),
+                       ("train.target", params.train.target),
+                       ("train.value_horizon", params.train.value_horizon)):
+        assert f"`{key}: {value}`" in doc, key
+    rounds = ", ".join(f"{k}: {v}" for k, v in params.onpolicy.rounds.items())
+    assert f"`onpolicy.rounds: {{{rounds}}}`" in doc
     assert params.train.seed == 2 and params.explore.ours is None
-    assert {"Count", "CombGain", "OracleDepth2", "CNN5D@r3"} <= set(params.explore.strategies)
+    for name in params.explore.strategies:
+        assert name.split("@")[0] in doc, name
 
 
 def test_summary_figures_by_hand():

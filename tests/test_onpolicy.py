@@ -380,6 +380,25 @@ def test_round_files_do_not_depend_on_the_workers(tmp_path, fx, models_dir, para
     assert files[1] == files[2]
 
 
+def test_a_replicate_s_round_records_its_seed(tmp_path, fx, models_dir, params, monkeypatch):
+    """train.seed > 0 reaches the files: other starts, and the attribute that says so."""
+    import nbv.explore.onpolicy as onpolicy
+
+    monkeypatch.setattr(onpolicy, "load_room", lambda name, *a, **k: fx["room"])
+    cfg = dataclasses.replace(params.onpolicy, rooms=("room_000",), starts=1, steps=3)
+    start_rounds(models_dir, cfg.first_policies, tmp_path / "m0", tmp_path / "d0")
+    got = {}
+    for seed in (0, 1):
+        p = dataclasses.replace(params, onpolicy=cfg,
+                                train=dataclasses.replace(params.train, seed=seed))
+        collect_round("r1", tmp_path / "d0", tmp_path / "m0", "s", "r", "x",
+                      tmp_path / f"d{seed}_1", p)
+        got[seed] = read_onpolicy(tmp_path / f"d{seed}_1" / "r1" / "room_000" / "onpolicy.h5",
+                                  ["start"])
+    assert "train_seed" not in got[0][1] and got[1][1]["train_seed"] == 1
+    assert got[0][0]["start"][0] != got[1][0]["start"][0]
+
+
 def test_training_replicates_start_elsewhere():
     """train.seed > 0 (a replicate) draws other start views, the expert's runs included;
     seed 0 keeps the draws of the versions before the option."""
@@ -416,9 +435,16 @@ def test_the_mixture_lets_the_expert_decide_with_probability_beta(fx, models_dir
         np.testing.assert_array_equal(ep.views, alone.views)
         assert mix.expert_decisions == (STEPS if beta else 0)
     else:
-        assert 0 < mix.expert_decisions < STEPS
-        # the expert's decisions are its own choice: the label of that state
-        assert (ep.choice[1:] == ep.od2_gains[1:].argmax(axis=1)).sum() >= mix.expert_decisions
+        assert 0 < mix.expert_decisions < STEPS and len(mix.by_expert) == STEPS
+        # each run follows the policy that decided: up to the other's first decision the
+        # mixture's views are that policy's own run's
+        first = mix.by_expert[0]
+        k = mix.by_expert.index(not first)  # the first decision of the other policy
+        alone = run_episode(room, expert if first else learner, 161, STEPS, SEED)
+        np.testing.assert_array_equal(ep.views[:k + 1], alone.views[:k + 1])
+        # the expert's decisions are its own choice: the label (OracleDepth2's best gain)
+        by = np.asarray(mix.by_expert)
+        np.testing.assert_array_equal(ep.choice[1:][by], ep.od2_gains[1:][by].argmax(axis=1))
 
 
 def test_a_round_with_beta_runs_the_mixture_and_names_it(tmp_path, fx, models_dir, params,
@@ -434,5 +460,12 @@ def test_a_round_with_beta_runs_the_mixture_and_names_it(tmp_path, fx, models_di
     write_random_checkpoint(tmp_path / "m1" / "CNN5D", "CNN5D", seed=9)
     s2 = collect_round("r2", tmp_path / "d1", tmp_path / "m1", "s", "r", "x", tmp_path / "d2", p)
     assert s2["policies"] == ["CNN5D@r1+OracleDepth2@0.5"] and s2["beta"] == 0.5
+    share = s2["rooms"]["room_000"]["policies"]["CNN5D@r1+OracleDepth2@0.5"]["expert_share"]
+    assert 0 < share < 1  # the expert made some of the six decisions, the learner the rest
     _, attrs = read_onpolicy(tmp_path / "d2" / "r2" / "room_000" / "onpolicy.h5")
     assert attrs["policies"] == ["CNN5D@r1+OracleDepth2@0.5"]
+    # round 1 does not depend on beta (its policies are first_policies): the same bytes
+    q = dataclasses.replace(p, onpolicy=dataclasses.replace(cfg, beta=0.0))
+    collect_round("r1", tmp_path / "d0", tmp_path / "m0", "s", "r", "x", tmp_path / "e1", q)
+    assert (tmp_path / "e1" / "r1" / "room_000" / "onpolicy.h5").read_bytes() == \
+        (tmp_path / "d1" / "r1" / "room_000" / "onpolicy.h5").read_bytes()

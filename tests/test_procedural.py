@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from functools import lru_cache
 
@@ -30,6 +31,8 @@ def room(seed: tuple[int, ...], shape: str = "auto", cfg: Procedural = CFG):
 def rooms():
     out = [room(tuple(s)) for s in SEEDS]
     out += [room((9,), "rect"), room((9,), "L")]
+    # the footprints auto never draws: every test of these rooms holds for them too
+    out += [room((9,), "U"), room((10,), "T"), room((11,), "plus")]
     return out
 
 
@@ -312,3 +315,347 @@ def test_built_rooms_keep_the_lattice_faces_and_each_occupies_one_layer(params, 
         assert cells[:, a].min() == 0, (a, np.unique(cells[:, a], return_counts=True))
         assert (cells[:, a] == 0).sum() > 100, a
 
+
+
+# --------------------------------------------------------------------------- #
+# Wider variety: U, T and plus footprints, per-room overrides, columns, partitions
+# --------------------------------------------------------------------------- #
+REFERENCE_COMMIT = "16ce5f2d6dc5b093c3363cfb93d41f9a105cfa04"
+"""The last commit of nbv/scenes/procedural.py before the new shapes and options: every
+room it generates must come out of today's generator byte for byte the same."""
+
+
+@lru_cache(maxsize=None)
+def committed_generator():
+    """``generate_room`` of ``REFERENCE_COMMIT``, loaded from git into a temporary module."""
+    import subprocess
+    import sys
+    import types
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    try:
+        src = subprocess.run(["git", "show", f"{REFERENCE_COMMIT}:nbv/scenes/procedural.py"],
+                             cwd=root, capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError) as exc:  # a shallow clone: fail, never skip
+        raise AssertionError(f"git history with commit {REFERENCE_COMMIT[:12]} is needed to "
+                             f"compare against the earlier generator ({exc})") from None
+    name = "_nbv_procedural_committed"
+    mod = types.ModuleType(name)
+    mod.__file__ = f"{REFERENCE_COMMIT[:12]}:nbv/scenes/procedural.py"
+    sys.modules[name] = mod
+    try:
+        exec(compile(src, mod.__file__, "exec"), mod.__dict__)
+    finally:
+        del sys.modules[name]
+    return mod.generate_room
+
+
+def assert_same_room(a, b):
+    for x, y in ((a.mesh.vertices, b.mesh.vertices), (a.mesh.faces, b.mesh.faces)):
+        assert x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes()
+    assert a.centre_m.tobytes() == b.centre_m.tobytes()
+    assert a.shape == b.shape and a.openings == b.openings and a.furniture == b.furniture
+    assert a.footprint.equals_exact(b.footprint, 0.0)
+
+
+def test_existing_rooms_are_byte_identical_to_the_committed_generator(params):
+    from nbv.common.config_data import ProceduralRoom as Entry
+    from nbv.scenes.build import procedural_seed
+
+    old = committed_generator()
+    small = Procedural(side_m=(3.5, 3.6), height_m=(2.5, 2.6), n_furniture=(6, 8),
+                       wall_thickness_m=0.1, clearance_m=0.6)
+    need = min_capture_clearance_m(params.base, params.samples.free_margin_m)
+    cap_h = params.base.sphere.capture_height_m
+    for cfg, h, m in ((CFG, CAP_H, NEED_M), (small, CAP_H, NEED_M),
+                      (params.scenes.procedural, cap_h, need)):
+        for s in (0, 1, 2, 5, 11):
+            seed = procedural_seed(params.base.seed, s)
+            for shape in ("rect", "L", "auto"):
+                ref = old(seed, cfg, shape, h, m)
+                assert_same_room(generate_room(seed, cfg, shape, h, m), ref)
+                # A room entry with every override left null draws the same numbers too.
+                entry = Entry(seed=s, shape=shape)
+                assert_same_room(generate_room(seed, cfg, shape, h, m, room=entry,
+                                               room_key="r"), ref)
+    # and the rooms of params.yaml themselves
+    for name, entry in params.scenes.procedural_rooms.items():
+        seed = procedural_seed(params.base.seed, entry.seed)
+        cfg = params.scenes.procedural
+        assert_same_room(generate_room(seed, cfg, entry.shape, cap_h, need, room=entry,
+                                       room_key=name),
+                         old(seed, cfg, entry.shape, cap_h, need))
+
+
+def reflex_corners(poly: Polygon) -> int:
+    """Corners turning clockwise on a counter-clockwise polygon."""
+    p = np.asarray(poly.exterior.coords)[:-1]
+    e_in, e_out = p - np.roll(p, 1, axis=0), np.roll(p, -1, axis=0) - p
+    return int((e_in[:, 0] * e_out[:, 1] - e_in[:, 1] * e_out[:, 0] < 0).sum())
+
+
+def notches(r) -> list[Polygon]:
+    x0, y0, x1, y1 = r.footprint.bounds
+    cut = shapely.box(x0, y0, x1, y1).difference(r.footprint)
+    return [g for g in getattr(cut, "geoms", [cut]) if g.area > 1e-9]
+
+
+def touches_corner(notch: Polygon, bounds) -> bool:
+    x0, y0, x1, y1 = bounds
+    return any(notch.distance(Point(x, y)) < 1e-9 for x in (x0, x1) for y in (y0, y1))
+
+
+@pytest.mark.parametrize("shape,n_verts,n_notches,corner_notches",
+                         [("U", 8, 1, 0), ("T", 8, 2, 2), ("plus", 12, 4, 4)])
+def test_new_shapes_are_closed_rooms_of_their_kind(shape, n_verts, n_notches, corner_notches):
+    for s in range(6):
+        r = room((s,), shape)
+        assert r.shape == shape
+        f = r.footprint
+        assert f.is_valid and f.exterior.is_ccw and len(f.exterior.coords) - 1 == n_verts
+        assert reflex_corners(f) == (2 if shape in ("U", "T") else 4)
+        cut = notches(r)
+        assert len(cut) == n_notches
+        assert sum(touches_corner(c, f.bounds) for c in cut) == corner_notches
+        x0, y0, x1, y1 = f.bounds
+        assert (x0, y0) == (0.0, 0.0)
+        assert CFG.side_m[0] <= x1 <= CFG.side_m[1] and CFG.side_m[0] <= y1 <= CFG.side_m[1]
+        assert f.area == pytest.approx((x1 - x0) * (y1 - y0) - sum(c.area for c in cut))
+        for c in cut:  # rectangular notches
+            assert c.area == pytest.approx(c.envelope.area)
+        sides = [shapely.box(x0, y0, x1, y0), shapely.box(x1, y0, x1, y1),
+                 shapely.box(x0, y1, x1, y1), shapely.box(x0, y0, x0, y1)]
+        for c in cut:  # each notch opens on the bounding box's sides
+            assert any(c.intersection(side).length > 0.1 for side in sides)
+        if shape in ("U", "T"):  # all notches open on one and the same side
+            assert sum(all(c.intersection(side).length > 0.1 for c in cut)
+                       for side in sides) == 1
+        if shape == "U":  # two arms, one either side of the notch
+            arms = f.difference(shapely.box(*cut[0].bounds).buffer(2 * CFG.wall_thickness_m,
+                                                                    join_style="mitre"))
+            assert len(getattr(arms, "geoms", [arms])) == 1  # the arms join behind it
+        # A room: it has its door and window, its mesh is consistently wound.
+        kinds = {o["kind"] for o in r.openings}
+        assert kinds == {"door", "window"}
+        assert r.mesh.is_winding_consistent and r.mesh.volume > 0
+        assert 0 < len(r.mesh.faces) <= 20_000
+        assert f.buffer(-CFG.clearance_m).contains(Point(*r.centre_m[:2]))
+        assert CFG.n_furniture[0] <= len(r.furniture) <= CFG.n_furniture[1]
+        for piece in r.furniture:
+            assert f.contains(Polygon(piece["footprint_m"]))
+        # No slab or wall vertex strictly inside the room but the furniture's.
+        v = r.mesh.vertices
+        inside = shapely.contains_xy(f.buffer(-1e-6), v[:, 0], v[:, 1])
+        covered = np.zeros(len(v), bool)
+        for piece in r.furniture:
+            covered |= (shapely.contains_xy(Polygon(piece["footprint_m"]).buffer(1e-6),
+                                            v[:, 0], v[:, 1])
+                        & (v[:, 2] <= piece["height_m"] + 1e-9) & (v[:, 2] >= -1e-9))
+        assert np.all(covered[inside])
+        # (rooms() holds one room of each new shape, so the closure, opening and corner
+        # tests above check them too.)
+
+
+def test_new_shapes_floor_and_ceiling_cover_the_footprint():
+    """Rays straight down and up from points all over the floor plan hit the floor at
+    z = 0 and the ceiling (the slabs cover every part of a U, T or plus)."""
+    for shape in ("U", "T", "plus"):
+        for s in range(3):
+            r = room((s,), shape)
+            x0, y0, x1, y1 = r.footprint.bounds
+            gx, gy = np.meshgrid(np.linspace(x0, x1, 41), np.linspace(y0, y1, 41))
+            pts = np.stack([gx.ravel(), gy.ravel()], axis=1)
+            pts = pts[shapely.contains_xy(r.footprint.buffer(-0.02), pts[:, 0], pts[:, 1])]
+            scene = scene_of(r)
+            # start above the furniture, below the ceiling
+            z = ceiling_of(r) - 0.01
+            origins = np.concatenate([pts, np.full((len(pts), 1), z)], axis=1)
+            up = cast_each(scene, origins, np.array([0.0, 0.0, 1.0]))
+            assert np.all(up < 0.02)
+            # from just above the floor, outside furniture
+            fur = shapely.union_all([Polygon(p["footprint_m"]).buffer(0.02)
+                                     for p in r.furniture])
+            free = pts[~shapely.contains_xy(fur, pts[:, 0], pts[:, 1])]
+            origins = np.concatenate([free, np.full((len(free), 1), 0.01)], axis=1)
+            down = cast_each(scene, origins, np.array([0.0, 0.0, -1.0]))
+            assert np.all(down < 0.02)
+
+
+def cast_each(scene, origins, d):
+    rays = np.concatenate([origins, np.broadcast_to(d, origins.shape)], axis=1)
+    return scene.cast_rays(o3d.core.Tensor(rays.astype(np.float32)))["t_hit"].numpy()
+
+
+def test_auto_keeps_choosing_rect_or_L():
+    assert {room((s,)).shape for s in range(20)} == {"rect", "L"}
+
+
+def test_new_options_are_deterministic():
+    from nbv.common.config_data import ProceduralRoom as Entry
+
+    entry = Entry(seed=3, shape="plus", side_m=(6.0, 9.0), height_m=(3.0, 4.0),
+                  n_furniture=(3, 5), columns=3, partitions=2)
+    a = generate_room([4, 3], CFG, "plus", CAP_H, NEED_M, room=entry, room_key="k")
+    b = generate_room([4, 3], CFG, "plus", CAP_H, NEED_M, room=entry, room_key="k")
+    assert_same_room(a, b)
+    assert a.structures == b.structures and len(a.structures) > 0
+    for shape in ("U", "T", "plus"):
+        assert_same_room(generate_room([8], CFG, shape, CAP_H, NEED_M),
+                         generate_room([8], CFG, shape, CAP_H, NEED_M))
+
+
+def test_overrides_change_what_they_should():
+    from nbv.common.config_data import ProceduralRoom as Entry
+
+    for s in range(3):
+        hall = generate_room([s], CFG, "rect", CAP_H, NEED_M,
+                             room=Entry(seed=s, side_m=(10.0, 40.0)), room_key="h")
+        x0, y0, x1, y1 = hall.footprint.bounds
+        assert 10.0 <= x1 - x0 <= 40.0 and 10.0 <= y1 - y0 <= 40.0
+        assert CFG.height_m[0] - 1e-9 <= ceiling_of(hall) <= CFG.height_m[1] + 1e-9
+        assert hall.footprint.buffer(-CFG.clearance_m).contains(Point(*hall.centre_m[:2]))
+        tall = generate_room([s], CFG, "L", CAP_H, NEED_M,
+                             room=Entry(seed=s, height_m=(4.5, 6.0)), room_key="t")
+        assert 4.5 - 1e-9 <= ceiling_of(tall) <= 6.0 + 1e-9
+        low = generate_room([s], CFG, "rect", CAP_H, NEED_M,
+                            room=Entry(seed=s, height_m=(2.2, 2.3)), room_key="t")
+        assert 2.2 - 1e-9 <= ceiling_of(low) <= 2.3 + 1e-9
+        empty = generate_room([s], CFG, "U", CAP_H, NEED_M,
+                              room=Entry(seed=s, n_furniture=(0, 0)), room_key="e")
+        assert empty.furniture == []
+        busy = generate_room([s], CFG, "rect", CAP_H, NEED_M,
+                             room=Entry(seed=s, side_m=(8.0, 10.0), n_furniture=(24, 30)),
+                             room_key="b")
+        assert 24 <= len(busy.furniture) <= 30  # beyond the kinds' caps (23 in all)
+        polys = [Polygon(f["footprint_m"]) for f in busy.furniture]
+        assert all(busy.footprint.contains(p) for p in polys)
+        assert all(polys[i].distance(polys[j]) > 0.04
+                   for i in range(len(polys)) for j in range(i + 1, len(polys)))
+
+
+def test_a_hall_fits_the_default_grid(params):
+    """make_grid clips a room to the capture sphere's reach (depth_max_m along the
+    longest pixel ray), so a 40 x 40 m hall 6 m high stays under samples.max_grid_voxels."""
+    from nbv.common.config_data import ProceduralRoom as Entry
+    from nbv.history.volume import VolumeError, make_grid
+
+    b = params.base
+    need = min_capture_clearance_m(b, params.samples.free_margin_m)
+    hall = generate_room([0], params.scenes.procedural, "rect", b.sphere.capture_height_m, need,
+                         room=Entry(seed=0, side_m=(39.0, 40.0), height_m=(5.9, 6.0)),
+                         room_key="hall")
+    grid = make_grid(hall.mesh.bounds, hall.centre_m, b.sphere.radius_m, b.depth_max_m,
+                     b.camera, b.voxel_size_m, params.samples.max_grid_voxels)
+    assert int(np.prod(grid.shape)) <= params.samples.max_grid_voxels
+    # A tiny bound gives the error naming the key to raise.
+    with pytest.raises(VolumeError, match=r"samples\.max_grid_voxels"):
+        make_grid(hall.mesh.bounds, hall.centre_m, b.sphere.radius_m, b.depth_max_m,
+                  b.camera, b.voxel_size_m, 1000)
+
+
+def test_columns_and_partitions():
+    from nbv.common.config_data import ProceduralRoom as Entry
+
+    n_cols = n_parts = 0
+    for s in range(4):
+        for shape in ("rect", "U"):
+            plain = room((s,), shape)
+            entry = Entry(seed=s, shape=shape, side_m=(6.0, 8.0), columns=4, partitions=2)
+            base = generate_room([s], CFG, shape, CAP_H, NEED_M,
+                                 room=Entry(seed=s, shape=shape, side_m=(6.0, 8.0)),
+                                 room_key="r")
+            r = generate_room([s], CFG, shape, CAP_H, NEED_M, room=entry, room_key="r")
+            assert plain.structures == [] and base.structures == []
+            # The footprint, height, centre and openings are drawn before them.
+            assert r.footprint.equals_exact(base.footprint, 0.0)
+            assert r.openings == base.openings and np.array_equal(r.centre_m, base.centre_m)
+            bare = generate_room([s], CFG, shape, CAP_H, NEED_M, room=dataclasses.replace(
+                entry, n_furniture=(0, 0)), room_key="r")
+            bare0 = generate_room([s], CFG, shape, CAP_H, NEED_M, room=dataclasses.replace(
+                entry, n_furniture=(0, 0), columns=0, partitions=0), room_key="r")
+            assert len(bare.structures) > 0  # 12 triangles a box more
+            assert len(bare.mesh.faces) == len(bare0.mesh.faces) + 12 * len(bare.structures)
+            ceiling = ceiling_of(r)
+            centre = Point(*r.centre_m[:2])
+            polys = [Polygon(st["footprint_m"]) for st in r.structures]
+            for st, p in zip(r.structures, polys):
+                assert st["kind"] in ("column", "partition")
+                assert r.footprint.buffer(1e-6).contains(p)
+                assert p.distance(centre) >= CFG.clearance_m
+                assert 0.9 < st["height_m"] <= ceiling + 1e-9
+                # its box is in the mesh
+                x0, y0, x1, y1 = p.bounds
+                corner = np.array([x1, y1, st["height_m"]])
+                assert np.min(np.linalg.norm(r.mesh.vertices - corner, axis=1)) < 1e-9
+                if st["kind"] == "column":
+                    n_cols += 1
+                    assert st["height_m"] == pytest.approx(ceiling)
+                    assert r.footprint.buffer(-0.29).contains(p)
+                else:
+                    n_parts += 1
+                    assert min(x1 - x0, y1 - y0) == pytest.approx(CFG.wall_thickness_m)
+            for f in r.furniture:
+                fp = Polygon(f["footprint_m"])
+                assert all(fp.distance(p) > 0.04 for p in polys)
+            # The clearance of the centre holds in 3-D.
+            assert float(trimesh_distance(r, r.centre_m)) >= CFG.clearance_m - 1e-6
+    assert n_cols >= 8 and n_parts >= 4
+
+
+def trimesh_distance(r, point) -> float:
+    scene = scene_of(r)
+    return scene.compute_distance(o3d.core.Tensor(np.asarray([point], np.float32))).numpy()[0]
+
+
+def test_new_config_errors_name_the_key():
+    from nbv.common.config_data import ConfigError
+    from nbv.common.config_data import ProceduralRoom as Entry
+
+    k = "scenes.procedural_rooms.hall"
+    for kw, key in ((dict(side_m=(2.0, 5.0)), "side_m"), (dict(side_m=(10.0, 45.0)), "side_m"),
+                    (dict(side_m=(8.0, 6.0)), "side_m"), (dict(height_m=(2.0, 3.0)), "height_m"),
+                    (dict(height_m=(3.0, 6.5)), "height_m"),
+                    (dict(n_furniture=(-1, 3)), "n_furniture"),
+                    (dict(n_furniture=(5, 41)), "n_furniture"),
+                    (dict(columns=-1), "columns"), (dict(columns=17), "columns"),
+                    (dict(partitions=7), "partitions")):
+        with pytest.raises(ConfigError, match=rf"{k}\.{key}:"):
+            Entry(seed=0, **kw).validate(k)
+    Entry(seed=0, side_m=(10.0, 40.0), height_m=(2.2, 6.0), n_furniture=(0, 0), columns=16,
+          partitions=6).validate(k)
+    with pytest.raises(ConfigError, match=r"scenes\.procedural\.columns:"):
+        Procedural(side_m=(3.5, 7.0), height_m=(2.5, 3.0), n_furniture=(6, 10),
+                   wall_thickness_m=0.1, clearance_m=0.6, columns=-2).validate("scenes.procedural")
+    # The generator's own errors name the override that caused them.
+    with pytest.raises(ValueError, match=rf"{k}\.side_m"):
+        generate_room([0], CFG, "rect", CAP_H, NEED_M, room=Entry(seed=0, side_m=(1.0, 1.2)),
+                      room_key=k)
+    with pytest.raises(ValueError, match=rf"{k}\.height_m"):
+        generate_room([0], CFG, "rect", 2.0, NEED_M, room=Entry(seed=0, height_m=(2.2, 2.4)),
+                      room_key=k)
+    with pytest.raises(ValueError, match="shape"):
+        generate_room([0], CFG, "O", CAP_H, NEED_M)
+
+
+def test_new_keys_load_from_params_yaml(tmp_path):
+    from nbv.common.config_data import ConfigError, load_data_params
+
+    from .conftest import write_params
+
+    def mutate(p):
+        p["scenes"]["procedural_rooms"]["room_000"].update(
+            {"shape": "U", "side_m": [10, 40], "height_m": [3, 6], "n_furniture": [0, 0],
+             "columns": 2, "partitions": 1})
+
+    params = load_data_params(write_params(tmp_path, mutate))
+    e = params.scenes.procedural_rooms["room_000"]
+    assert (e.shape, e.side_m, e.height_m, e.n_furniture, e.columns, e.partitions) == \
+        ("U", (10, 40), (3, 6), (0, 0), 2, 1)
+    assert params.scenes.procedural.columns == 0 and params.scenes.procedural.partitions == 0
+
+    def bad(p):
+        p["scenes"]["procedural_rooms"]["room_000"]["height_m"] = [2.0, 3.0]
+
+    with pytest.raises(ConfigError, match=r"scenes\.procedural_rooms\.room_000\.height_m"):
+        load_data_params(write_params(tmp_path, bad))

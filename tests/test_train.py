@@ -518,3 +518,19 @@ def test_weighted_sampling_draws_by_the_weights(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="train: 47 sampling weights for 48 samples"):
         train_model("CNNDepth", data, val, cfg, tmp_path / "c", seed=5, progress=False,
                     weights=(w_train[:47], w_val))
+
+
+def test_value_target_without_values_is_the_hard_target(tmp_path):
+    """train.target: value on data without values (the paper-recipe models): the hard
+    labels' training, weight for weight, and no horizon recorded."""
+    data, val = quadrant_data(48, 1, 3), quadrant_data(16, 1, 4)
+    hard = train_model("CNNDepth", data, val, config(epochs=1), tmp_path / "h", seed=5,
+                       progress=False)
+    value = train_model("CNNDepth", data, val, config(epochs=1, target="value",
+                                                      value_horizon=7),
+                        tmp_path / "v", seed=5, progress=False)
+    a, b = _state(tmp_path / "h"), _state(tmp_path / "v")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert "value_horizon" not in value and value["value_share_train"] == 0.0
+    assert "value_horizon" not in load_checkpoint(tmp_path / "v" / "model.pt").train_config
+    assert hard["val_acc"] == value["val_acc"]

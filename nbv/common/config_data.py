@@ -90,6 +90,10 @@ class Procedural:
     wall_thickness_m: float
     clearance_m: float
     """Free space required around the capture centre (docs/method.md: at least 0.5 m)."""
+    columns: int = 0
+    """Free-standing floor-to-ceiling box columns per room (0: none, nothing drawn)."""
+    partitions: int = 0
+    """Interior partition walls per room, each leaving a gap (0: none, nothing drawn)."""
 
     def validate(self, key: str) -> None:
         for name in ("side_m", "height_m", "n_furniture"):
@@ -97,15 +101,59 @@ class Procedural:
             if not 0 < lo <= hi:
                 raise ConfigError(f"{key}.{name}: need 0 < min <= max, got [{lo}, {hi}]")
         _positive(self, key, "wall_thickness_m", "clearance_m")
+        _check_structures(self, key)
+
+
+PROCEDURAL_SIDE_LIMITS_M = (2.5, 40.0)
+"""The footprint sides a procedural room's ``side_m`` override may ask for."""
+PROCEDURAL_HEIGHT_LIMITS_M = (2.2, 6.0)
+"""The ceiling heights a procedural room's ``height_m`` override may ask for."""
+PROCEDURAL_FURNITURE_MAX = 40
+"""The most furniture pieces a procedural room's ``n_furniture`` override may ask for."""
+PROCEDURAL_COLUMNS_MAX = 16
+PROCEDURAL_PARTITIONS_MAX = 6
+
+
+def _check_structures(obj: Any, key: str) -> None:
+    for name, most in (("columns", PROCEDURAL_COLUMNS_MAX),
+                       ("partitions", PROCEDURAL_PARTITIONS_MAX)):
+        value = getattr(obj, name)
+        if value is not None and not (isinstance(value, int) and 0 <= value <= most):
+            raise ConfigError(f"{key}.{name}: must be in 0..{most}, got {value!r}")
 
 
 @dataclass(frozen=True)
 class ProceduralRoom:
-    """A seeded procedural room (``scenes.procedural_rooms.<name>``)."""
+    """A seeded procedural room (``scenes.procedural_rooms.<name>``). The optional
+    overrides (null: the shared ``scenes.procedural`` value) apply to this room only."""
 
     seed: int
-    shape: Literal["auto", "rect", "L"] = "auto"
-    """Footprint: rectangular, L-shaped, or drawn from the seed (auto)."""
+    shape: Literal["auto", "rect", "L", "U", "T", "plus"] = "auto"
+    """Footprint: rectangular, L, U, T or plus-shaped, or drawn from the seed (auto: rect
+    or L only)."""
+    side_m: tuple[float, float] | None = None
+    """Range of the footprint's bounding-box sides, within 2.5..40 m (a hall: [10, 40])."""
+    height_m: tuple[float, float] | None = None
+    """Range of the floor-to-ceiling height, within 2.2..6 m."""
+    n_furniture: tuple[int, int] | None = None
+    """Range (inclusive) of furniture pieces, within 0..40 (0: an empty room)."""
+    columns: int | None = None
+    """Free-standing box columns (0..16)."""
+    partitions: int | None = None
+    """Interior partition walls with a gap (0..6)."""
+
+    def validate(self, key: str) -> None:
+        for name, (lo_ok, hi_ok) in (("side_m", PROCEDURAL_SIDE_LIMITS_M),
+                                     ("height_m", PROCEDURAL_HEIGHT_LIMITS_M),
+                                     ("n_furniture", (0, PROCEDURAL_FURNITURE_MAX))):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            lo, hi = value
+            if not lo_ok <= lo <= hi <= hi_ok:
+                raise ConfigError(f"{key}.{name}: need {lo_ok} <= min <= max <= {hi_ok}, "
+                                  f"got [{lo}, {hi}]")
+        _check_structures(self, key)
 
 
 @dataclass(frozen=True)

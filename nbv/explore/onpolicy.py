@@ -84,42 +84,51 @@ def round_starts(n_views: int, n_starts: int, seed: int, room: str, round_name: 
     return np.sort(rng.choice(n_views, size=n_starts, replace=False)).astype(np.int64)
 
 
-def policy_label(name: str, models_round: str, beta: float = 0.0) -> str:
+def policy_label(name: str, models_round: str, beta: float = 0.0, lookahead: int = 2) -> str:
     """A policy as the files name it: ``<model>@<round>`` for a model, else its name;
-    ``<model>@<round>+OracleDepth2@<beta>`` for a model mixed with the expert."""
+    ``<model>@<round>+OracleDepth2@<beta>`` for a model mixed with the expert (OracleDepthK
+    of the labels' K = ``lookahead``)."""
     label = f"{name}@{models_round}" if name in MODELS else name
-    return f"{label}+{EXPERT}@{beta:g}" if beta > 0 else label
+    return f"{label}+{expert_name(lookahead)}@{beta:g}" if beta > 0 else label
 
 
-EXPERT = "OracleDepth2"
-"""The expert a round with beta > 0 mixes into the learner's runs (``onpolicy.beta``)."""
+def expert_name(lookahead: int) -> str:
+    """The expert a round with beta > 0 mixes into the learner's runs (``onpolicy.beta``):
+    the labels' own OracleDepthK (K = ``samples.lookahead``; OracleDepth2 by default)."""
+    return "OracleDepth" if lookahead == 1 else f"OracleDepth{lookahead}"
 
 
 class Mixture(Strategy):
     """DAgger's mixed policy (``onpolicy.beta``): at each decision the expert decides with
     probability ``beta``, the learner otherwise, by a draw from
     ``default_rng(run_seed(seed, room, start, 'beta-mixture'))`` (one draw per decision,
-    so a run is a function of its seed). The scores are the chosen policy's; the
-    decision's label is OracleDepth2's as in every run."""
+    so a run is a function of its seed; the same start draws the same sequence in every
+    round, thresholded at that round's beta). The scores are the chosen policy's; the
+    decision's label is the labels' OracleDepthK's as in every run. ``by_expert`` records
+    which decisions of the last run the expert made (the round's summary gives the share,
+    ``expert_share``)."""
 
     def __init__(self, learner: Strategy, expert: Strategy, beta: float, name: str):
         self.learner, self.expert, self.beta, self.name = learner, expert, float(beta), name
         self.uses_utility_map = learner.uses_utility_map
-        self.expert_decisions = 0
 
     def reset(self, room, start, seed):
         super().reset(room, start, seed)
         self.learner.reset(room, start, seed)
         self.expert.reset(room, start, seed)
         self.rng = np.random.default_rng(run_seed(seed, room.name, start, "beta-mixture"))
-        self.expert_decisions = 0
+        self.by_expert: list[bool] = []
+
+    @property
+    def expert_decisions(self) -> int:
+        """How many decisions of the last run the expert made."""
+        return int(sum(getattr(self, "by_expert", ())))
 
     def scores(self, view, state):
         self.learner.visited = self.expert.visited = self.visited  # the run's (run_episode)
-        if self.rng.random() < self.beta:
-            self.expert_decisions += 1
-            return self.expert.scores(view, state)
-        return self.learner.scores(view, state)
+        expert = bool(self.rng.random() < self.beta)
+        self.by_expert.append(expert)
+        return (self.expert if expert else self.learner).scores(view, state)
 
 
 def state_rng(seed: int, room: str, start: int, step: int, policy: str) -> np.random.Generator:
@@ -194,7 +203,9 @@ def _collect_start(shared: dict, start: int) -> tuple[dict[str, list], list[dict
                                               shared["tie_break"])
         stats.append({"decisions": shared["steps"], "revisits": revisit_count(ep.views),
                       "agree": int(agrees.sum()), "informative": int(informative.sum()),
-                      "new_states": new})
+                      "new_states": new,
+                      **({"expert": strategy.expert_decisions}
+                         if isinstance(strategy, Mixture) else {})})
     if last is not None:  # the fast utility map is the dataset's (as every explore run checks)
         check_utility_map(room, *last)
     return rows, stats
@@ -257,7 +268,9 @@ def collect_room(room: ExploreRoom, policies: list[Strategy], names: list[str], 
             "runs": len(st), "decisions": d,
             "revisit_share": round(sum(s["revisits"] for s in st) / d, 4) if d else 0.0,
             "onpolicy_accuracy": round(sum(s["agree"] for s in st) / i, 4) if i else 0.0,
-            "states_kept": int((arrays["policy"] == pi).sum())}
+            "states_kept": int((arrays["policy"] == pi).sum()),
+            **({"expert_share": round(sum(s["expert"] for s in st) / d, 4)}
+               if d and "expert" in st[0] else {})}
     labels = arrays["label"][~arrays["all_zero"]]
     summary = {"starts": starts, "states": int(len(arrays["view"])),
                "duplicates_across_starts": duplicates,
@@ -311,10 +324,12 @@ def collect_round(round_name: str, previous_dir: str | Path, models_dir: str | P
         raise ConfigError(f"{key}: {name} cannot run: {why}")
     beta = cfg.beta_of(round_name)
     if beta > 0:  # DAgger's mixture: the expert decides a step with probability beta
-        expert = build_strategies([EXPERT], params.explore, models_dir)[0][0]
-        strategies = [Mixture(s, copy.deepcopy(expert), beta, policy_label(n, models_round, beta))
+        k = params.samples.lookahead
+        expert = build_strategies([expert_name(k)], params.explore, models_dir)[0][0]
+        strategies = [Mixture(s, copy.deepcopy(expert), beta,
+                              policy_label(n, models_round, beta, k))
                       for s, n in zip(strategies, names)]
-    labels = [policy_label(n, models_round, beta) for n in names]
+    labels = [policy_label(n, models_round, beta, params.samples.lookahead) for n in names]
     out_dir = Path(out_dir)
     for r in before:
         shutil.copytree(Path(previous_dir) / r, out_dir / r)
@@ -343,8 +358,10 @@ def collect_round(round_name: str, previous_dir: str | Path, models_dir: str | P
             "depth_max_m": base.depth_max_m,
             "tie_break": params.samples.tie_break,
             **({"value_horizon": horizon} if horizon else {}),
-            # onpolicy.jobs hashed as 1 and aggregate left out: neither changes the samples
-            "params_hash": section_hash(replace(cfg, jobs=1, aggregate="balanced"),
+            **({"train_seed": train_seed} if train_seed else {}),
+            # onpolicy.jobs hashed as 1 and aggregate left out: neither changes the samples;
+            # beta as this round's (0 in the first, whatever onpolicy.beta)
+            "params_hash": section_hash(replace(cfg, jobs=1, aggregate="balanced", beta=beta),
                                         ONPOLICY_IMPLIED)
             + section_hash(base),
             **design.recorded(data_settings)})

@@ -126,7 +126,7 @@ def gather_onpolicy(folder: str | Path, rooms: Sequence[str], n_views: int,
     paths, parts, policies, rounds, hashes = [], [], [], [], {}
     seen: set[tuple[int, int, bytes]] = set()
     zero = dup = 0
-    valued: set[bool] = set()
+    valued: set[int | None] = set()
     for entry in meta["rounds"]:
         rnd = str(entry["round"])
         offset = len(policies)
@@ -143,10 +143,11 @@ def gather_onpolicy(folder: str | Path, rooms: Sequence[str], n_views: int,
         for room_name in [r for r in rooms if r in entry["files"]]:
             path = folder / entry["files"][room_name]
             arrays, attrs = read_onpolicy(path, ONPOLICY_LIGHT)
-            valued.add("value_horizon" in attrs)
+            valued.add(attrs.get("value_horizon"))
             if len(valued) > 1:
-                raise DatasetError(f"{path}: the aggregate mixes rounds made with and without "
-                                   "train.value_horizon (rerun the onpolicy stages)")
+                raise DatasetError(f"{path}: the aggregate mixes rounds made with other "
+                                   f"train.value_horizon values ({sorted(map(str, valued))}; "
+                                   "rerun the onpolicy stages)")
             if "value_horizon" in attrs:
                 arrays["values"] = read_onpolicy(path, ["values"])[0]["values"]
                 arrays["all_zero"] = relabel_by_value(arrays, all_zero == "by_value")

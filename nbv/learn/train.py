@@ -303,6 +303,8 @@ def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainCon
     values = values or (getattr(train_data, "values", None), getattr(val_data, "values", None))
     train_soft = _soft_of(train_data, cfg, "train", values[0])
     val_soft = _soft_of(val_data, cfg, "val", values[1])
+    if not (cfg.target == "value" and value_share(values[0])):
+        cfg = dataclasses.replace(cfg, value_horizon=0)  # no value reached it: not recorded
     shuffle = np.random.default_rng([seed, 3])
     cuda = [device.index or 0] if device.type == "cuda" else []
     t_start = time.perf_counter()

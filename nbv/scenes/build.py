@@ -371,8 +371,9 @@ def build_scene(name: str, params: DataParams, root: str | Path = ".") -> Scene:
         from nbv.scenes.procedural import generate_room
 
         seed = procedural_seed(base.seed, room.seed)
+        where = f"scenes.procedural_rooms.{name}"
         gen = generate_room(seed, params.scenes.procedural, room.shape,
-                            base.sphere.capture_height_m, need)
+                            base.sphere.capture_height_m, need, room=room, room_key=where)
         # The floor at z = 0 and the walls through the origin lie on faces of the voxel
         # lattice; the traversal's back-off (nbv.history.volume.HIT_BACKOFF_M) handles them.
         mesh = gen.mesh.copy()
@@ -380,7 +381,8 @@ def build_scene(name: str, params: DataParams, root: str | Path = ".") -> Scene:
         prov = {"source": "procedural", "seed": seed, "shape": gen.shape,
                 "openings": gen.openings, "furniture": gen.furniture,
                 "footprint_m": np.asarray(gen.footprint.exterior.coords).round(6).tolist()}
-        where = f"scenes.procedural_rooms.{name}"
+        if getattr(gen, "structures", None):  # columns and partitions (none by default)
+            prov["structures"] = gen.structures
         keys = {"centre_key": f"{where}.seed (the generator's centre)", "winding_key": None}
         raycaster = None
     else:

@@ -1,8 +1,9 @@
 """Seeded procedural furnished rooms (docs/method.md section 3).
 
-``generate_room`` builds one closed room from a seed: a rectangular or L-shaped
-footprint, a floor slab, a ceiling slab, walls along every footprint edge with real
-holes for doors and windows, and furniture made of a few boxes each. Everything is a
+``generate_room`` builds one closed room from a seed: a rectangular, L, U, T or
+plus-shaped footprint, a floor slab, a ceiling slab, walls along every footprint edge
+with real holes for doors and windows, optional free-standing columns and partition
+walls, and furniture made of a few boxes each. Everything is a
 pure function of its arguments: all randomness comes from one
 ``np.random.default_rng(seed)`` created inside, so the same arguments give bitwise
 identical vertices and faces.
@@ -27,21 +28,30 @@ Conventions (world frame of docs/method.md section 1: metres, right-handed, z up
   least ``clearance_m`` (plus a small margin) from every wall; furniture is then kept
   out of the disc of radius ``clearance_m`` (plus margin) around it, whatever the
   piece's height, so the 3-D distance from the centre to the mesh is at least
-  ``clearance_m``.
+  ``clearance_m``. Columns and partitions (``columns``, ``partitions``; 0 by default)
+  are placed after the openings and before the furniture, under the same rules.
+* Backward compatibility: with the new options at their defaults (shapes rect, L and
+  auto, ``columns`` and ``partitions`` 0, no per-room overrides) the rng draws exactly
+  the numbers it drew before they existed, in the same order, so every such room is
+  the same mesh byte for byte (``tests/test_procedural.py`` compares with the committed
+  generator). New draws happen only where a new option is used.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
 import numpy as np
 import trimesh
-from shapely.geometry import Point, Polygon
-from shapely.ops import nearest_points
+from shapely.geometry import LineString, Point, Polygon, box
+from shapely.geometry.polygon import orient
+from shapely.ops import nearest_points, unary_union
 
 from nbv.common.config_data import Procedural
+from nbv.common.config_data import ProceduralRoom as RoomEntry
 
 FURNITURE_KINDS: tuple[str, ...] = (
     "table", "desk", "chair", "bed", "shelf", "sofa", "armchair", "cabinet",
@@ -50,6 +60,10 @@ FURNITURE_KINDS: tuple[str, ...] = (
 """Every kind of furniture the generator places."""
 
 SHAPES: tuple[str, ...] = ("rect", "L")
+"""The footprints ``shape: auto`` draws from (unchanged, so auto rooms keep their draws)."""
+ALL_SHAPES: tuple[str, ...] = SHAPES + ("U", "T", "plus")
+"""Every footprint: rect, L, U (a notch in the middle of one side), T (two corner notches
+on one side, leaving a stem), plus (all four corners cut)."""
 
 _KEY = "scenes.procedural"
 _CENTRE_MARGIN_M = 0.1      # extra wall distance of the capture centre when possible
@@ -58,6 +72,8 @@ _WALL_GAP_M = 0.015         # gap between a wall-backed piece and the wall
 _OPENING_GAP_M = 0.3        # free wall between two openings on one wall
 _TRIES_PER_PIECE = 80
 _MAX_TRIANGLES = 20_000
+_STRUCTURE_GAP_M = 0.3      # free floor between columns/partitions and walls or each other
+_PARTITION_PASSAGE_M = 1.0  # the least gap a partition leaves to the opposite wall
 
 
 @dataclass(frozen=True, eq=False)
@@ -71,30 +87,42 @@ class ProceduralRoom:
     footprint: Polygon
     """Interior floor polygon (inside of the walls), counter-clockwise."""
     shape: str
-    """"rect" or "L"."""
+    """"rect", "L", "U", "T" or "plus"."""
     openings: list[dict]
     """{"kind": "door"|"window", "wall", "centre_m": [x, y], "width_m", "bottom_m",
     "top_m", "normal_m": [nx, ny]}."""
     furniture: list[dict]
     """{"kind", "footprint_m": [[x, y] * 4], "height_m", "centre_m": [x, y], "yaw_deg"}."""
+    structures: list[dict] = field(default_factory=list)
+    """Columns and partitions: {"kind": "column"|"partition", "footprint_m": [[x, y] * 4],
+    "height_m"} (a partition also "wall": the wall it stands on)."""
 
 
 # --------------------------------------------------------------------------- #
 # Entry point
 # --------------------------------------------------------------------------- #
 def generate_room(seed: Sequence[int], cfg: Procedural, shape: str, capture_height_m: float,
-                  min_clearance_m: float) -> ProceduralRoom:
+                  min_clearance_m: float, room: RoomEntry | None = None,
+                  room_key: str | None = None) -> ProceduralRoom:
     """Generate one furnished room.
 
-    shape: "auto" (the rng picks rect or L), "rect" or "L".
+    shape: "auto" (the rng picks rect or L), "rect", "L", "U", "T" or "plus".
     seed: entropy for ``np.random.default_rng(seed)`` (an int or a sequence of ints).
     min_clearance_m: the free distance the capture sphere needs around the centre
         (``nbv.scenes.build.min_capture_clearance_m``); ``cfg.clearance_m`` must exceed it.
+    room, room_key: the room's ``scenes.procedural_rooms.<name>`` entry and that key; its
+        non-null ``side_m``, ``height_m``, ``n_furniture``, ``columns`` and ``partitions``
+        replace the shared ``cfg`` values (``room_settings``) and errors name its keys.
     Raises ValueError naming the parameter when the settings cannot give a valid room
     (capture clearance too small for the sphere, footprint too small for the
     clearance, ceiling too low for the capture height plus clearance).
+
+    With ``columns`` and ``partitions`` 0 the rng draws exactly what it drew before
+    they existed, so every rect, L and auto room is the same mesh byte for byte.
     """
-    _check_args(cfg, shape, capture_height_m, min_clearance_m)
+    keys = _setting_keys(room, room_key)
+    cfg = room_settings(cfg, room)
+    _check_args(cfg, shape, capture_height_m, min_clearance_m, keys)
     rng = np.random.default_rng(seed)
     t = float(cfg.wall_thickness_m)
 
@@ -105,21 +133,30 @@ def generate_room(seed: Sequence[int], cfg: Procedural, shape: str, capture_heig
     depth = float(rng.uniform(*cfg.side_m))
     if shape == "rect":
         verts, rects = _rect_footprint(width, depth)
-    else:
+    elif shape == "L":
         verts, rects = _l_footprint(rng, width, depth)
+    else:
+        verts, rects = _notched_footprint(rng, shape, width, depth)
     footprint = Polygon(verts)
     h_lo = max(float(cfg.height_m[0]), capture_height_m + cfg.clearance_m)
     height = float(rng.uniform(h_lo, float(cfg.height_m[1])))
 
     # 2. Capture centre, before anything else occupies the floor.
-    centre_xy = _choose_centre(rng, footprint, cfg.clearance_m)
+    centre_xy = _choose_centre(rng, footprint, cfg.clearance_m, keys["side_m"])
 
     # 3. Openings.
     edges = _edges(verts)
-    openings = _place_openings(rng, edges, height, t)
+    openings = _place_openings(rng, edges, height, t, keys["side_m"])
+
+    # 3b. Columns and partitions (no draws at all when both are 0).
+    structures: list[dict] = []
+    if cfg.columns or cfg.partitions:
+        structures = _place_structures(rng, cfg, footprint, edges, openings, centre_xy,
+                                       height, t)
 
     # 4. Furniture.
-    pieces = _place_furniture(rng, cfg, footprint, edges, openings, centre_xy, height)
+    pieces = _place_furniture(rng, cfg, footprint, edges, openings, centre_xy, height,
+                              obstacles=[Polygon(s["footprint_m"]) for s in structures])
 
     # 5. Mesh.
     parts: list[trimesh.Trimesh] = []
@@ -131,6 +168,8 @@ def generate_room(seed: Sequence[int], cfg: Procedural, shape: str, capture_heig
         parts.extend(_wall_panels(edge, [o for o in openings if o["wall"] == i], height, t))
     for piece in pieces:
         parts.extend(piece.pop("_meshes"))
+    for st in structures:
+        parts.append(st.pop("_mesh"))
     mesh = trimesh.util.concatenate(parts)
     if len(mesh.faces) > _MAX_TRIANGLES:  # cannot happen with the built-in kinds
         raise RuntimeError(f"procedural room has {len(mesh.faces)} triangles")
@@ -138,13 +177,35 @@ def generate_room(seed: Sequence[int], cfg: Procedural, shape: str, capture_heig
     centre = np.array([centre_xy[0], centre_xy[1], capture_height_m], dtype=np.float64)
     return ProceduralRoom(mesh=mesh, centre_m=centre, footprint=footprint, shape=shape,
                           openings=[_public_opening(o) for o in openings],
-                          furniture=pieces)
+                          furniture=pieces, structures=structures)
+
+
+_OVERRIDES = ("side_m", "height_m", "n_furniture", "columns", "partitions")
+
+
+def room_settings(cfg: Procedural, room: RoomEntry | None) -> Procedural:
+    """The generator settings of one room: ``cfg`` with the room's non-null overrides."""
+    if room is None:
+        return cfg
+    changes = {k: getattr(room, k) for k in _OVERRIDES if getattr(room, k, None) is not None}
+    return dataclasses.replace(cfg, **changes) if changes else cfg
+
+
+def _setting_keys(room: RoomEntry | None, room_key: str | None) -> dict[str, str]:
+    """The params.yaml key of each setting: the room's override where it sets one."""
+    keys = {k: f"{_KEY}.{k}" for k in _OVERRIDES}
+    if room is not None:
+        for k in _OVERRIDES:
+            if getattr(room, k, None) is not None:
+                keys[k] = f"{room_key or 'scenes.procedural_rooms.<room>'}.{k}"
+    return keys
 
 
 def _check_args(cfg: Procedural, shape: str, capture_height_m: float,
-                min_clearance_m: float) -> None:
-    if shape not in ("auto",) + SHAPES:
-        raise ValueError(f"shape: expected one of ['auto', 'rect', 'L'], got {shape!r}")
+                min_clearance_m: float, keys: dict[str, str] | None = None) -> None:
+    keys = keys or _setting_keys(None, None)
+    if shape not in ("auto",) + ALL_SHAPES:
+        raise ValueError(f"shape: expected one of {['auto', *ALL_SHAPES]}, got {shape!r}")
     if not cfg.clearance_m > min_clearance_m:
         raise ValueError(
             f"{_KEY}.clearance_m: must exceed the capture clearance (base.sphere.radius_m + "
@@ -156,13 +217,16 @@ def _check_args(cfg: Procedural, shape: str, capture_height_m: float,
             f"{_KEY}.clearance_m = {cfg.clearance_m} m above the floor")
     if capture_height_m + cfg.clearance_m > cfg.height_m[1]:
         raise ValueError(
-            f"{_KEY}.height_m: the tallest ceiling ({cfg.height_m[1]} m) must be at least "
+            f"{keys['height_m']}: the tallest ceiling ({cfg.height_m[1]} m) must be at least "
             f"the capture height + clearance = {capture_height_m + cfg.clearance_m} m")
     if cfg.wall_thickness_m <= 0:
         raise ValueError(f"{_KEY}.wall_thickness_m: must be > 0")
     lo, hi = cfg.n_furniture
     if not 0 <= lo <= hi:
-        raise ValueError(f"{_KEY}.n_furniture: need 0 <= min <= max, got [{lo}, {hi}]")
+        raise ValueError(f"{keys['n_furniture']}: need 0 <= min <= max, got [{lo}, {hi}]")
+    for name in ("columns", "partitions"):
+        if not getattr(cfg, name) >= 0:
+            raise ValueError(f"{keys[name]}: must be >= 0, got {getattr(cfg, name)}")
 
 
 # --------------------------------------------------------------------------- #
@@ -204,6 +268,72 @@ def _l_footprint(rng: np.random.Generator, w: float, d: float):
     cols = (0.0, w - cw) if right else (cw, w)
     rects = [(0.0, rest[0], w, rest[1], (1, 1, 1, 1)),
              (cols[0], band[0], cols[1], band[1], (1, 0, 1, 1) if top else (1, 1, 1, 0))]
+    return verts, rects
+
+
+def _notched_footprint(rng: np.random.Generator, shape: str, w: float, d: float):
+    """U, T or plus: the w x d box less axis-aligned notches cut from its sides.
+
+    U: one notch (30-50% of a side, each arm beside it at least 20%) in the middle of a
+    side (drawn), 30-55% of the room deep. T: the complement along that side, two
+    corner notches leaving a stem of 30-50% of the side. plus: all four corners cut,
+    20-30% of each side, leaving a cross whose arms are at least 40% of the sides.
+    """
+    if shape == "plus":
+        fx = [float(rng.uniform(0.2, 0.3)) for _ in range(2)]
+        fy = [float(rng.uniform(0.2, 0.3)) for _ in range(2)]
+        xa, xb = fx[0] * w, w - fx[1] * w
+        ya, yb = fy[0] * d, d - fy[1] * d
+        notches = [(0.0, 0.0, xa, ya), (xb, 0.0, w, ya), (xb, yb, w, d), (0.0, yb, xa, d)]
+    elif shape in ("U", "T"):
+        side = int(rng.integers(0, 4))   # 0: y = 0, 1: x = w, 2: y = d, 3: x = 0
+        along, across = (w, d) if side in (0, 2) else (d, w)
+        frac = float(rng.uniform(0.3, 0.5))
+        start = float(rng.uniform(0.2, 0.8 - frac))
+        deep = float(rng.uniform(0.3, 0.55)) * across
+        a0, a1 = start * along, (start + frac) * along
+        spans = [(a0, a1)] if shape == "U" else [(0.0, a0), (a1, along)]
+        notches = []
+        for s0, s1 in spans:
+            notches.append({0: (s0, 0.0, s1, deep), 1: (w - deep, s0, w, s1),
+                            2: (s0, d - deep, s1, d), 3: (0.0, s0, deep, s1)}[side])
+    else:
+        raise ValueError(f"shape: no notched footprint {shape!r}")
+    xs = sorted({0.0, w, *(n[0] for n in notches), *(n[2] for n in notches)})
+    ys = sorted({0.0, d, *(n[1] for n in notches), *(n[3] for n in notches)})
+    poly = box(0.0, 0.0, w, d).difference(unary_union([box(*n) for n in notches]))
+    if poly.geom_type != "Polygon":
+        raise AssertionError(f"{shape} footprint is not one polygon")
+    poly = orient(poly, sign=1.0)
+
+    def snap(v: float, grid: list[float]) -> float:
+        return min(grid, key=lambda g: abs(g - v))
+
+    pts = [(snap(x, xs), snap(y, ys)) for x, y in poly.exterior.coords[:-1]]
+    verts = []
+    for k, p in enumerate(pts):  # drop repeated and collinear vertices
+        prev, nxt = pts[k - 1], pts[(k + 1) % len(pts)]
+        if p == prev or (prev[0] == p[0] == nxt[0]) or (prev[1] == p[1] == nxt[1]):
+            continue
+        verts.append(p)
+    first = min(range(len(verts)), key=lambda k: (verts[k][1], verts[k][0]))
+    verts = verts[first:] + verts[:first]
+    footprint = Polygon(verts)
+    # Slabs: one rectangle per horizontal band and run of the footprint; a side grows
+    # outward by a wall thickness unless the footprint continues all along it (then the
+    # neighbouring band's rectangle grows over it instead, as in the L).
+    eps = 1e-6
+    rects = []
+    for ya, yb in zip(ys[:-1], ys[1:]):
+        band = footprint.intersection(box(-1.0, ya, w + 1.0, yb))
+        parts = [g for g in getattr(band, "geoms", [band])
+                 if g.geom_type == "Polygon" and g.area > 1e-12]
+        for g in sorted(parts, key=lambda g: g.bounds[0]):
+            x0, x1 = snap(g.bounds[0], xs), snap(g.bounds[2], xs)
+            outside = (box(x0 - eps, ya, x0, yb), box(x0, ya - eps, x1, ya),
+                       box(x1, ya, x1 + eps, yb), box(x0, yb, x1, yb + eps))
+            flags = tuple(int(not footprint.contains(o)) for o in outside)
+            rects.append((x0, ya, x1, yb, flags))
     return verts, rects
 
 
@@ -250,14 +380,15 @@ def _edge_rect(edge: _Edge, s0: float, s1: float, o0: float, o1: float) -> Polyg
 # --------------------------------------------------------------------------- #
 # Capture centre
 # --------------------------------------------------------------------------- #
-def _choose_centre(rng: np.random.Generator, footprint: Polygon, clearance: float) -> np.ndarray:
+def _choose_centre(rng: np.random.Generator, footprint: Polygon, clearance: float,
+                   side_key: str = f"{_KEY}.side_m") -> np.ndarray:
     region = footprint.buffer(-(clearance + _CENTRE_MARGIN_M))
     if region.is_empty:
         region = footprint.buffer(-(clearance + 0.01))
     if region.is_empty:
         x0, y0, x1, y1 = footprint.bounds
         raise ValueError(
-            f"{_KEY}.side_m: a {x1 - x0:.2f} x {y1 - y0:.2f} m footprint cannot hold the "
+            f"{side_key}: a {x1 - x0:.2f} x {y1 - y0:.2f} m footprint cannot hold the "
             f"capture clearance ({_KEY}.clearance_m = {clearance} m from every wall); "
             "raise the sides or lower the clearance")
     x0, y0, x1, y1 = footprint.bounds
@@ -273,7 +404,7 @@ def _choose_centre(rng: np.random.Generator, footprint: Polygon, clearance: floa
 # Openings
 # --------------------------------------------------------------------------- #
 def _place_openings(rng: np.random.Generator, edges: list[_Edge], height: float,
-                    t: float) -> list[dict]:
+                    t: float, side_key: str = f"{_KEY}.side_m") -> list[dict]:
     margin = max(0.3, t + 0.15)  # from each wall end (interior corner)
     perimeter = sum(e.length for e in edges)
     n_doors = 1 + int(perimeter > 16.0 and rng.random() < 0.3)
@@ -305,7 +436,7 @@ def _place_openings(rng: np.random.Generator, edges: list[_Edge], height: float,
         width = float(rng.uniform(0.8, 1.0))
         top = min(float(rng.uniform(1.95, 2.1)), height - 0.15)
         if not try_place("door", width, 0.0, top, prefer_free=False) and k == 0:
-            raise ValueError(f"{_KEY}.side_m: the walls are too short for a door")
+            raise ValueError(f"{side_key}: the walls are too short for a door")
     for k in range(n_windows):
         width = float(rng.uniform(0.8, 1.6))
         sill = float(rng.uniform(0.8, 1.0))
@@ -316,10 +447,84 @@ def _place_openings(rng: np.random.Generator, edges: list[_Edge], height: float,
         if not ok and k == 0:  # the one required window: try a narrow one
             ok = try_place("window", 0.6, sill, top, prefer_free=False)
             if not ok:
-                raise ValueError(f"{_KEY}.side_m: the walls are too short for a door "
+                raise ValueError(f"{side_key}: the walls are too short for a door "
                                  "and a window")
     placed.sort(key=lambda o: (o["wall"], o["s0"]))
     return placed
+
+
+def _place_structures(rng: np.random.Generator, cfg: Procedural, footprint: Polygon,
+                      edges: list[_Edge], openings: list[dict], centre_xy: np.ndarray,
+                      height: float, t: float) -> list[dict]:
+    """``cfg.columns`` free-standing floor-to-ceiling box columns, then
+    ``cfg.partitions`` partition walls (one wall thickness thick, standing on a wall,
+    perpendicular to it, full or partial height, stopping at least
+    ``_PARTITION_PASSAGE_M`` short of the opposite side). Like furniture they stay out
+    of the capture clearance, the doors' swing areas and (when taller than the sill) the
+    windows' fronts; they keep ``_STRUCTURE_GAP_M`` from the walls (columns) and each
+    other. One that finds no place in ``_TRIES_PER_PIECE`` tries is left out."""
+    door_zones, window_zones = _opening_zones(edges, openings)
+    centre_pt = Point(float(centre_xy[0]), float(centre_xy[1]))
+    keep_out = cfg.clearance_m + 0.02
+    inner = footprint.buffer(-_STRUCTURE_GAP_M, join_style="mitre")
+    whole = footprint.buffer(1e-9, join_style="mitre")
+    x0b, y0b, x1b, y1b = footprint.bounds
+    reach = (x1b - x0b) + (y1b - y0b)
+    out: list[dict] = []
+    polys: list[Polygon] = []
+
+    def clear(poly: Polygon, top: float) -> bool:
+        if poly.distance(centre_pt) < keep_out:
+            return False
+        if any(poly.intersects(z) for z in door_zones):
+            return False
+        if any(top > sill - 0.02 and poly.intersects(z) for sill, z in window_zones):
+            return False
+        return all(poly.distance(p) >= _STRUCTURE_GAP_M for p in polys)
+
+    def add(kind: str, poly: Polygon, top: float, **extra) -> None:
+        x0, y0, x1, y1 = poly.bounds
+        polys.append(poly)
+        out.append({"kind": kind, **extra,
+                    "footprint_m": [[x0, y0], [x1, y0], [x1, y1], [x0, y1]],
+                    "height_m": float(top), "_mesh": _box(x0, y0, 0.0, x1, y1, top)})
+
+    for _ in range(int(cfg.columns)):
+        for _ in range(_TRIES_PER_PIECE):
+            side = float(rng.uniform(0.3, 0.6))
+            cx, cy = float(rng.uniform(x0b, x1b)), float(rng.uniform(y0b, y1b))
+            poly = box(cx - side / 2, cy - side / 2, cx + side / 2, cy + side / 2)
+            if inner.contains(poly) and clear(poly, height):
+                add("column", poly, height)
+                break
+
+    usable = [i for i, e in enumerate(edges) if e.length >= 2 * _STRUCTURE_GAP_M + t + 0.2]
+    for _ in range(int(cfg.partitions) if usable else 0):
+        lengths = np.array([edges[i].length for i in usable])
+        for _ in range(_TRIES_PER_PIECE):
+            i = usable[int(rng.choice(len(usable), p=lengths / lengths.sum()))]
+            e = edges[i]
+            s = float(rng.uniform(_STRUCTURE_GAP_M + t / 2, e.length - _STRUCTURE_GAP_M - t / 2))
+            frac = float(rng.uniform(0.3, 0.65))
+            full = bool(rng.random() < 0.5)
+            top = height if full else float(rng.uniform(1.0, min(2.0, height - 0.3)))
+            if any(o["wall"] == i and s + t / 2 > o["s0"] - _STRUCTURE_GAP_M
+                   and s - t / 2 < o["s1"] + _STRUCTURE_GAP_M for o in openings):
+                continue  # not against an opening
+            base = e.p0 + e.u * s
+            hit = footprint.boundary.intersection(
+                LineString([tuple(base - e.n * 1e-6), tuple(base - e.n * reach)]))
+            if hit.is_empty:
+                continue
+            run = Point(*base).distance(hit)
+            length = frac * run
+            if length < 0.5 or run - length < _PARTITION_PASSAGE_M:
+                continue
+            poly = _edge_rect(e, s - t / 2, s + t / 2, -length, 0.0)
+            if whole.contains(poly) and clear(poly, top):
+                add("partition", poly, top, wall=int(i))
+                break
+    return out
 
 
 def _public_opening(o: dict) -> dict:
@@ -557,8 +762,11 @@ _SMALL_KINDS = ("chair", "plant", "lamp", "cabinet")  # fallbacks when a piece d
 def _draw_kinds(rng: np.random.Generator, n: int) -> list[str]:
     counts = dict.fromkeys(FURNITURE_KINDS, 0)
     kinds = []
+    # A cluttered room asking for more pieces than the caps allow has its caps multiplied
+    # (1 whenever n fits the caps, so those rooms draw as before).
+    scale = max(1, -(-n // sum(k.cap for k in _KINDS.values())))
     for _ in range(n):
-        avail = [k for k in FURNITURE_KINDS if counts[k] < _KINDS[k].cap]
+        avail = [k for k in FURNITURE_KINDS if counts[k] < scale * _KINDS[k].cap]
         weights = np.array([_KINDS[k].weight for k in avail])
         k = avail[int(rng.choice(len(avail), p=weights / weights.sum()))]
         counts[k] += 1
@@ -566,11 +774,10 @@ def _draw_kinds(rng: np.random.Generator, n: int) -> list[str]:
     return sorted(kinds, key=lambda k: _KINDS[k].rank)
 
 
-def _place_furniture(rng: np.random.Generator, cfg: Procedural, footprint: Polygon,
-                     edges: list[_Edge], openings: list[dict], centre_xy: np.ndarray,
-                     height: float) -> list[dict]:
-    # Zones: a door's swing area (nothing there) and a window's front (nothing taller
-    # than its sill there). Also fill in each opening's public centre/normal.
+def _opening_zones(edges: list[_Edge], openings: list[dict]):
+    """A door's swing area (nothing there) and a window's front (nothing taller than its
+    sill there): (door zones, [(sill, zone)]). Also fills in each opening's public
+    centre/normal."""
     door_zones, window_zones = [], []
     for o in openings:
         e = edges[o["wall"]]
@@ -582,6 +789,14 @@ def _place_furniture(rng: np.random.Generator, cfg: Procedural, footprint: Polyg
         else:
             front = _edge_rect(e, o["s0"] - 0.1, o["s1"] + 0.1, -0.6, 0.0)
             window_zones.append((o["bottom"], front))
+    return door_zones, window_zones
+
+
+def _place_furniture(rng: np.random.Generator, cfg: Procedural, footprint: Polygon,
+                     edges: list[_Edge], openings: list[dict], centre_xy: np.ndarray,
+                     height: float, obstacles: Sequence[Polygon] = ()) -> list[dict]:
+    """Furniture pieces; ``obstacles`` (columns, partitions) are kept clear like pieces."""
+    door_zones, window_zones = _opening_zones(edges, openings)
 
     inner = footprint.buffer(-0.01, join_style="mitre")
     centre_pt = Point(float(centre_xy[0]), float(centre_xy[1]))
@@ -604,7 +819,8 @@ def _place_furniture(rng: np.random.Generator, cfg: Procedural, footprint: Polyg
             return False
         if any(top > sill - 0.02 and poly.intersects(z) for sill, z in window_zones):
             return False
-        return all(poly.distance(p) >= _FURNITURE_GAP_M for p in polys)
+        return (all(poly.distance(p) >= _FURNITURE_GAP_M for p in polys)
+                and all(poly.distance(p) >= _FURNITURE_GAP_M for p in obstacles))
 
     while queue and len(placed) < target and attempts < 5 * target + 10:
         kind = queue.pop(0)
