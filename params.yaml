@@ -202,6 +202,7 @@ onpolicy:                    # training states from the policies' own runs (DAgg
                              # train.seed > 0 draws other ones)
   steps: 150                 # moves per run (as explore.steps); each decision's state is a sample
   share: 0.5                 # on-policy share of every class in every split of the mixed dataset
+                             # (aggregate: all: of every class's sampling weight)
   aggregate: balanced        # balanced: every class as many samples as the rarest allows,
                              # share of them on-policy | all: DAgger's aggregate, every sample
                              # of the rounds so far kept, share a sampling weight and

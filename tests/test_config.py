@@ -227,3 +227,36 @@ def test_large_summary_rates_the_models_against_the_oracle():
     assert "| CNN2D |" in md and "| met |" in md and "| missed |" in md and "60.0 min" in md
     assert "| CNN5D@r1 |" in md and "| - | - | - | met |" in md
     assert sm["revisits"] == "allow" and "`explore.revisits: allow`" in md  # no quality: allow
+
+
+def test_code_defaults_are_params_yaml_values():
+    """A key added after its section existed has a dataclass default (an older params
+    file still loads); it must be the value params.yaml gives it, so that leaving the key
+    out and keeping params.yaml's line mean the same."""
+    import dataclasses
+
+    import yaml
+
+    from nbv.common.config import Params
+
+    raw = yaml.safe_load((ROOT / "params.yaml").read_text())
+    params = load_params(ROOT / "params.yaml")
+    checked = 0
+    for section in dataclasses.fields(Params):
+        obj = getattr(params, section.name)
+        if not dataclasses.is_dataclass(obj):
+            continue
+        for f in dataclasses.fields(obj):
+            if f.name not in raw[section.name]:
+                continue
+            if f.default is not dataclasses.MISSING:
+                default = f.default
+            elif f.default_factory is not dataclasses.MISSING:
+                default = f.default_factory()
+            else:
+                continue
+            checked += 1
+            got = getattr(obj, f.name)
+            assert got == default or (isinstance(got, tuple) and list(got) == list(default)), \
+                f"{section.name}.{f.name}: params.yaml {got!r}, code default {default!r}"
+    assert checked >= 5

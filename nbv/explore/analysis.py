@@ -170,7 +170,8 @@ def metrics(summaries: dict[str, StrategySummary], skipped: dict[str, str],
             kind_section: dict | None = None) -> dict:
     """``metrics.json``: per strategy final coverage and AUC (mean, std), runs,
     fallbacks and the diagnostics; the ``quality`` section; the per-kind figures
-    (``kind_metrics``: ``by_kind`` and ``paired``); the skipped strategies; the runs'
+    (``kind_metrics``' ``by_kind``; its ``paired`` goes to ``paired.json``, the report's);
+    the skipped strategies; the runs'
     rooms, starts, steps and revisit rule."""
     return {
         **context,
