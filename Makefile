@@ -14,7 +14,7 @@
 # make benchmark [SEEDS="0 1 2"] : the benchmark that can tell (docs/results-benchmark.md):
 #              training, validation and test rooms of three kinds, three DAgger rounds with
 #              value targets, ours chosen on validation; one DVC experiment per seed, results
-#              in eval/benchmark/ (about 2 h a seed on a 2-core machine)
+#              in eval/benchmark/ (about 1.5 h a seed from an empty cache on a 2-core machine)
 PYTHON ?= python3
 JOBS   ?= 1
 SEEDS  ?= 0
