@@ -453,6 +453,17 @@ def _place_openings(rng: np.random.Generator, edges: list[_Edge], height: float,
     return placed
 
 
+def _free_of(poly: Polygon, top: float, centre_pt: Point, keep_out: float, door_zones,
+             window_zones) -> bool:
+    """``poly`` (up to height ``top``) keeps out of the capture clearance, the doors'
+    swings and, where it rises above a sill, the windows' fronts."""
+    if poly.distance(centre_pt) < keep_out:
+        return False
+    if any(poly.intersects(z) for z in door_zones):
+        return False
+    return not any(top > sill - 0.02 and poly.intersects(z) for sill, z in window_zones)
+
+
 def _place_structures(rng: np.random.Generator, cfg: Procedural, footprint: Polygon,
                       edges: list[_Edge], openings: list[dict], centre_xy: np.ndarray,
                       height: float, t: float) -> list[dict]:
@@ -474,13 +485,8 @@ def _place_structures(rng: np.random.Generator, cfg: Procedural, footprint: Poly
     polys: list[Polygon] = []
 
     def clear(poly: Polygon, top: float) -> bool:
-        if poly.distance(centre_pt) < keep_out:
-            return False
-        if any(poly.intersects(z) for z in door_zones):
-            return False
-        if any(top > sill - 0.02 and poly.intersects(z) for sill, z in window_zones):
-            return False
-        return all(poly.distance(p) >= _STRUCTURE_GAP_M for p in polys)
+        return (_free_of(poly, top, centre_pt, keep_out, door_zones, window_zones)
+                and all(poly.distance(p) >= _STRUCTURE_GAP_M for p in polys))
 
     def add(kind: str, poly: Polygon, top: float, **extra) -> None:
         x0, y0, x1, y1 = poly.bounds
@@ -813,11 +819,7 @@ def _place_furniture(rng: np.random.Generator, cfg: Procedural, footprint: Polyg
     def ok(poly: Polygon, top: float) -> bool:
         if not inner.contains(poly):
             return False
-        if poly.distance(centre_pt) < keep_out:
-            return False
-        if any(poly.intersects(z) for z in door_zones):
-            return False
-        if any(top > sill - 0.02 and poly.intersects(z) for sill, z in window_zones):
+        if not _free_of(poly, top, centre_pt, keep_out, door_zones, window_zones):
             return False
         return (all(poly.distance(p) >= _FURNITURE_GAP_M for p in polys)
                 and all(poly.distance(p) >= _FURNITURE_GAP_M for p in obstacles))
