@@ -240,6 +240,108 @@ def over_seeds(per_seed: dict[str, dict]) -> dict:
     return out
 
 
+def runs_of_coverage(text: str) -> dict[tuple[str, str, int], tuple[float, float]]:
+    """(strategy, room, start) -> (final coverage, AUC) of every run in the text of an
+    experiment's ``eval/exploration/coverage.csv`` (``nbv.explore.report.coverage_csv``:
+    one row a step, in step order; the AUC is the mean coverage over steps 0..steps, as
+    ``Episode.auc``, from the six decimals written)."""
+    import csv
+    import io
+
+    from nbv.explore.report import COVERAGE_COLUMNS
+
+    rows = csv.reader(io.StringIO(text))
+    header = tuple(next(rows, ()))
+    if header != COVERAGE_COLUMNS:
+        raise ValueError(f"coverage.csv: columns {header}, expected {COVERAGE_COLUMNS}")
+    cov: dict[tuple[str, str, int], list[float]] = {}
+    for strategy, room, start, _step, _view, _move, _fallback, c in rows:
+        cov.setdefault((strategy, room, int(start)), []).append(float(c))
+    return {k: (v[-1], float(np.mean(v))) for k, v in cov.items()}
+
+
+def paired_over_seeds(runs: dict[str, dict], ours: dict[str, str], kinds: dict[str, str],
+                      against=HANDMADE) -> dict[str, dict[str, dict]]:
+    """Ours (each seed's own, chosen on validation) minus each strategy of ``against``,
+    paired over the same (seed, room, start) runs of every seed, per kind and pooled:
+    the mean, the per-run SE and the SE clustered by room (a room's runs of every seed
+    one cluster: ``nbv.explore.simulate.clustered_standard_error``), and the spread over
+    seeds of the per-seed means (``seed_std``: what a room-clustered SE does not see, a
+    shift every room shares). ``runs``: seed -> ``runs_of_coverage``; ``kinds``: room ->
+    kind."""
+    from nbv.explore.simulate import POOLED, clustered_standard_error, standard_error
+
+    out: dict[str, dict[str, dict]] = {}
+    for kind in [*sorted(set(kinds.values())), POOLED]:
+        out[kind] = {}
+        for b in against:
+            diff = {"final": [], "auc": []}
+            rooms, per_seed = [], {"final": [], "auc": []}
+            for seed, r in runs.items():
+                keys = [(room, start) for (s, room, start) in r
+                        if s == ours[seed] and (kind == POOLED or kinds.get(room) == kind)
+                        and (b, room, start) in r]
+                if not keys:
+                    continue
+                for i, m in enumerate(("final", "auc")):
+                    d = [r[(ours[seed], *k)][i] - r[(b, *k)][i] for k in keys]
+                    diff[m] += d
+                    per_seed[m].append(float(np.mean(d)))
+                rooms += [k[0] for k in keys]
+            if not rooms:
+                continue
+            e = {"runs": len(rooms), "rooms": len(set(rooms)), "seeds": len(per_seed["final"])}
+            for m in ("final", "auc"):
+                e[f"{m}_mean"] = round(float(np.mean(diff[m])), 6)
+                se, se_rooms = standard_error(diff[m]), clustered_standard_error(diff[m], rooms)
+                e[f"{m}_se"] = None if se is None else round(se, 6)
+                e[f"{m}_se_rooms"] = None if se_rooms is None else round(se_rooms, 6)
+                e[f"{m}_seed_std"] = (round(float(np.std(per_seed[m], ddof=1)), 6)
+                                      if len(per_seed[m]) > 1 else None)
+            out[kind][b] = e
+    return out
+
+
+def targets(paired: dict[str, dict[str, dict]], train_kinds: set[str]) -> dict[str, dict]:
+    """The issue's targets judged on ``paired_over_seeds``: a difference is "above" when
+    it exceeds 2 room-clustered SE (``met``); the OracleDepth2 target is "at least" (the
+    mean >= 0; ``beyond_2se`` the moonshot), per kind and pooled; leave one kind out:
+    above BaseGain by 2 SE on final and AUC in every test kind no training room has."""
+    from nbv.explore.simulate import POOLED
+
+    def judge(e, m, at_least=False):
+        mean, se = e[f"{m}_mean"], e[f"{m}_se_rooms"]
+        beyond = se is not None and mean > 2 * se
+        return {"mean": mean, "se_rooms": se, "met": bool(mean >= 0 if at_least else beyond),
+                "beyond_2se": bool(beyond)}
+
+    pooled = paired[POOLED]
+    out = {"final_above_basegain": judge(pooled["BaseGain"], "final"),
+           "auc_above_combgain": judge(pooled["CombGain"], "auc"),
+           "auc_above_count": judge(pooled["Count"], "auc"),
+           "auc_at_least_od2": {k: judge(v["OracleDepth2"], "auc", at_least=True)
+                                for k, v in paired.items()},
+           "leave_one_kind_out_above_basegain": {
+               k: {m: judge(v["BaseGain"], m) for m in ("final", "auc")}
+               for k, v in paired.items() if k != POOLED and k not in train_kinds}}
+    return out
+
+
+def strategies_over_seeds(per_seed: dict[str, dict]) -> dict[str, dict]:
+    """Each strategy's mean final coverage and AUC over seeds (mean and std of the seeds'
+    means; the hand-made strategies are the same runs in every seed)."""
+    names = [n for s in per_seed.values() for n in s["strategies"]]
+    out = {}
+    for n in dict.fromkeys(names):
+        e = {"seeds": sum(n in s["strategies"] for s in per_seed.values())}
+        for m in ("final", "auc"):
+            v = [s["strategies"][n][m] for s in per_seed.values() if n in s["strategies"]]
+            e[m] = round(float(np.mean(v)), 6)
+            e[f"{m}_std"] = round(float(np.std(v, ddof=1)), 6) if len(v) > 1 else None
+        out[n] = e
+    return out
+
+
 def _f(x, d=3) -> str:
     return "-" if x is None else f"{x:.{d}f}"
 
@@ -278,9 +380,44 @@ def summary_markdown(sm: dict) -> str:
                   for i, r in enumerate(s["validation_ranking"])]
         lines.append("")
     if len(sm["per_seed"]) > 1:
-        lines += ["## Over seeds", "", "| figure | mean | std | seeds |", "|---|---|---|---|"]
+        lines += ["## Over seeds", "", "Each seed's quality figures: mean and standard "
+                  "deviation over seeds.", "",
+                  "| figure | mean | std | seeds |", "|---|---|---|---|"]
         lines += [f"| {k} | {_f(v['mean'])} | {_f(v['std'])} | {v['seeds']} |"
                   for k, v in sm["over_seeds"].items()]
+        lines += ["", "Every strategy over seeds (mean ± std of the seeds' means):", "",
+                  "| | final | AUC |", "|---|---|---|"]
+        lines += [f"| {n} | {_f(e['final'])} ± {_f(e['final_std'])} | {_f(e['auc'])} ± "
+                  f"{_f(e['auc_std'])} |" for n, e in sm["strategies_over_seeds"].items()]
+    if sm.get("paired_over_seeds"):
+        ours = ", ".join(f"seed {k}: {s['ours']}" for k, s in sm["per_seed"].items())
+        lines += ["", "## Paired over seeds", "",
+                  f"Ours ({ours}) minus each hand-made strategy over the runs of every seed "
+                  "(the same rooms and starts), SE clustered by room (a room's runs of every "
+                  "seed one cluster); seed std: the spread of the per-seed means.", "",
+                  "| kind | vs | runs | final | SE | seed std | AUC | SE | seed std |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+        for kind, vs in sm["paired_over_seeds"].items():
+            for b, e in vs.items():
+                lines.append(f"| {kind} | {b} | {e['runs']} | {_f(e['final_mean'])} | "
+                             f"{_f(e['final_se_rooms'])} | {_f(e['final_seed_std'])} | "
+                             f"{_f(e['auc_mean'])} | {_f(e['auc_se_rooms'])} | "
+                             f"{_f(e['auc_seed_std'])} |")
+        t = sm["targets"]
+
+        def line(what, j):
+            return (f"- {what}: **{'met' if j['met'] else 'missed'}** "
+                    f"({j['mean']:+.3f} ± {_f(j['se_rooms'])})")
+        lines += ["", "Targets (above: by more than 2 room-clustered SE):", "",
+                  line("final coverage above BaseGain's", t["final_above_basegain"]),
+                  line("AUC above CombGain's", t["auc_above_combgain"]),
+                  line("AUC above Count's", t["auc_above_count"])]
+        lines += [line(f"AUC at least OracleDepth2's, {k}", j)
+                  + (" (beyond 2 SE)" if j["beyond_2se"] else "")
+                  for k, j in t["auc_at_least_od2"].items()]
+        lines += [line(f"leave one kind out, {k}, {m} above BaseGain's", j)
+                  for k, v in t["leave_one_kind_out_above_basegain"].items()
+                  for m, j in v.items()]
     return "\n".join(lines) + "\n"
 
 
@@ -290,7 +427,7 @@ def export(name: str, seeds: list[int], baseline: str, out_dir: Path,
     experiment commits of seeds an earlier summary holds (exported again from there)."""
     import dvc.api
 
-    per_seed = {}
+    per_seed, runs, kinds, train_kinds = {}, {}, {}, set()
     for seed in seeds:
         commit = (known or {}).get(str(seed)) or experiment_commit(f"{name}-s{seed}", baseline)
         files = {}
@@ -303,15 +440,25 @@ def export(name: str, seeds: list[int], baseline: str, out_dir: Path,
             path = Path(tmp) / "params.yaml"
             path.write_text(dvc.api.read("params.yaml", repo=str(ROOT), rev=commit))
             params = load_params(path)
-        train_kinds = {params.explore.room_kind(r, params.scenes)
-                       for r in params.dataset.train_rooms}
-        per_seed[str(seed)] = {"experiment_commit": commit, **seed_summary(
-            json.loads(files["eval/exploration/metrics.json"]),
-            json.loads(files["eval/exploration/paired.json"])["paired"],
-            json.loads(files["eval/exploration/validation/metrics.json"]), train_kinds,
+        seed_kinds = {params.explore.room_kind(r, params.scenes)
+                      for r in params.dataset.train_rooms}
+        train_kinds |= seed_kinds
+        report = json.loads(files["eval/exploration/metrics.json"])
+        parent = subprocess.run(["git", "rev-parse", f"{commit}^"], cwd=ROOT, check=True,
+                                capture_output=True, text=True).stdout.strip()
+        per_seed[str(seed)] = {"experiment_commit": commit, "baseline": parent, **seed_summary(
+            report, json.loads(files["eval/exploration/paired.json"])["paired"],
+            json.loads(files["eval/exploration/validation/metrics.json"]), seed_kinds,
             json.loads(files["eval/exploration/timing.json"]))}
+        runs[str(seed)] = runs_of_coverage(dvc.api.read(
+            "eval/exploration/coverage.csv", repo=str(ROOT), rev=commit))
+        kinds.update({room: kind for kind, e in report["by_kind"].items() if kind != "pooled"
+                      for room in e["rooms"]})
+    paired = paired_over_seeds(runs, {k: s["ours"] for k, s in per_seed.items()}, kinds)
     sm = {"name": name, "baseline": baseline, "wall_s": wall_s, "seeds": len(per_seed),
-          "per_seed": per_seed, "over_seeds": over_seeds(per_seed)}
+          "per_seed": per_seed, "over_seeds": over_seeds(per_seed),
+          "strategies_over_seeds": strategies_over_seeds(per_seed),
+          "paired_over_seeds": paired, "targets": targets(paired, train_kinds)}
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "summary.json").write_text(json.dumps(sm, indent=2) + "\n")
     (out_dir / "summary.md").write_text(summary_markdown(sm))

@@ -5,6 +5,7 @@ import shutil
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -83,3 +84,56 @@ def test_summary_figures_by_hand():
                                  "2": {"ours_auc": 0.9}})
     assert over["ours_auc"]["mean"] == pytest.approx(0.8)
     assert over["ours_auc"]["std"] == pytest.approx(0.1) and over["ours_auc"]["seeds"] == 3
+
+
+def _coverage_text(runs):
+    """coverage.csv text of runs {(strategy, room, start): [coverage per step]}."""
+    from nbv.explore.report import COVERAGE_COLUMNS
+
+    rows = [",".join(COVERAGE_COLUMNS)]
+    for (strategy, room, start), cov in runs.items():
+        rows += [f"{strategy},{room},{start},{t},0,,0,{c:.6f}" for t, c in enumerate(cov)]
+    return "\n".join(rows) + "\n"
+
+
+def test_runs_read_back_from_coverage_csv():
+    text = _coverage_text({("Count", "a", 3): [0.1, 0.4, 0.7], ("X", "b", 0): [0.2, 0.2]})
+    runs = benchmark.runs_of_coverage(text)
+    assert runs[("Count", "a", 3)] == pytest.approx((0.7, 0.4))
+    assert runs[("X", "b", 0)] == pytest.approx((0.2, 0.2))
+    with pytest.raises(ValueError, match="columns"):
+        benchmark.runs_of_coverage("step,strategy\n0,X\n")
+
+
+def test_paired_over_seeds_by_hand():
+    """Two seeds, each with its own ours; rooms a, b (kind p) and c (kind h), one start
+    each: the pooled difference, its room-clustered SE over rooms whose runs span both
+    seeds, the seeds' spread, and the targets judged on 2 SE."""
+    def seed(ours, finals):
+        r = {}
+        for room, (f_ours, f_base) in finals.items():
+            r[(ours, room, 0)] = (f_ours, f_ours / 2)
+            for b in benchmark.HANDMADE:
+                r[(b, room, 0)] = (f_base, f_base / 2)
+            r[("Other", room, 0)] = (0.0, 0.0)  # not ours in this seed: never paired
+        return r
+    runs = {"0": seed("M@r1", {"a": (0.8, 0.5), "b": (0.8, 0.6), "c": (0.7, 0.6)}),
+            "1": seed("M@r2", {"a": (0.7, 0.5), "b": (0.8, 0.6), "c": (1.0, 0.6)})}
+    kinds = {"a": "p", "b": "p", "c": "h"}
+    out = benchmark.paired_over_seeds(runs, {"0": "M@r1", "1": "M@r2"}, kinds)
+    pooled = out["pooled"]["BaseGain"]
+    # differences: seed 0 (0.3, 0.2, 0.1), seed 1 (0.2, 0.2, 0.4); room means 0.25, 0.2, 0.25
+    assert pooled["runs"] == 6 and pooled["rooms"] == 3 and pooled["seeds"] == 2
+    assert pooled["final_mean"] == pytest.approx(1.4 / 6, abs=1e-6)
+    room_means = np.array([0.25, 0.2, 0.25])
+    assert pooled["final_se_rooms"] == pytest.approx(room_means.std(ddof=1) / np.sqrt(3),
+                                                     abs=1e-6)
+    assert pooled["final_seed_std"] == pytest.approx(np.std([0.6 / 3, 0.8 / 3], ddof=1),
+                                                     abs=1e-6)
+    assert pooled["auc_mean"] == pytest.approx(0.7 / 6, abs=1e-6)
+    assert out["h"]["Count"]["runs"] == 2 and out["h"]["Count"]["final_se_rooms"] is None
+    t = benchmark.targets(out, train_kinds={"p"})
+    assert t["final_above_basegain"]["met"]            # 0.233 > 2 x 0.017
+    assert t["auc_at_least_od2"]["pooled"]["met"]
+    assert list(t["leave_one_kind_out_above_basegain"]) == ["h"]
+    assert not t["leave_one_kind_out_above_basegain"]["h"]["final"]["met"]  # one room: no SE
