@@ -329,7 +329,8 @@ def targets(paired: dict[str, dict[str, dict]], train_kinds: set[str]) -> dict[s
 
 def strategies_over_seeds(per_seed: dict[str, dict]) -> dict[str, dict]:
     """Each strategy's mean final coverage and AUC over seeds (mean and std of the seeds'
-    means; the hand-made strategies are the same runs in every seed)."""
+    means; a strategy without a trained model is the same runs in every seed, CombGain
+    is not: it ranks by the seed's CNNDepth as well)."""
     names = [n for s in per_seed.values() for n in s["strategies"]]
     out = {}
     for n in dict.fromkeys(names):
