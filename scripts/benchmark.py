@@ -204,6 +204,8 @@ def seed_summary(report: dict, paired: dict, validation: dict, train_kinds: set[
     """One seed's figures: the quality section, ours paired with every hand-made
     strategy (pooled and per kind), the leave-one-kind-out score (the test kinds no
     training room has) and the validation ranking that chose ours."""
+    from nbv.explore.simulate import POOLED
+
     q = report["quality"]
     ours = q["ours"]
     out = {k: q.get(k) for k in QUALITY}
@@ -212,7 +214,7 @@ def seed_summary(report: dict, paired: dict, validation: dict, train_kinds: set[
                       for kind in paired}
     loko = {}
     for kind, entry in report.get("by_kind", {}).items():
-        if kind == "pooled" or kind in train_kinds:
+        if kind == POOLED or kind in train_kinds:
             continue
         S = entry["strategies"]
         loko[kind] = {"rooms": len(entry["rooms"]),
@@ -428,6 +430,8 @@ def export(name: str, seeds: list[int], baseline: str, out_dir: Path,
     experiment commits of seeds an earlier summary holds (exported again from there)."""
     import dvc.api
 
+    from nbv.explore.simulate import POOLED
+
     per_seed, runs, kinds, train_kinds = {}, {}, {}, set()
     for seed in seeds:
         commit = (known or {}).get(str(seed)) or experiment_commit(f"{name}-s{seed}", baseline)
@@ -453,7 +457,7 @@ def export(name: str, seeds: list[int], baseline: str, out_dir: Path,
             json.loads(files["eval/exploration/timing.json"]))}
         runs[str(seed)] = runs_of_coverage(dvc.api.read(
             "eval/exploration/coverage.csv", repo=str(ROOT), rev=commit))
-        kinds.update({room: kind for kind, e in report["by_kind"].items() if kind != "pooled"
+        kinds.update({room: kind for kind, e in report["by_kind"].items() if kind != POOLED
                       for room in e["rooms"]})
     paired = paired_over_seeds(runs, {k: s["ours"] for k, s in per_seed.items()}, kinds)
     sm = {"name": name, "baseline": baseline, "wall_s": wall_s, "seeds": len(per_seed),
