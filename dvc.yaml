@@ -451,10 +451,12 @@ stages:
     do:
       cmd: >-
         python -m stages.train_onpolicy --round ${key} --dataset data/dataset_onpolicy/${key}
-        --out models_onpolicy/${key} --metrics metrics/train_onpolicy/${key}
+        --previous models_onpolicy/${item} --out models_onpolicy/${key}
+        --metrics metrics/train_onpolicy/${key}
       deps:
         - data/dataset_onpolicy/${key}/train
         - data/dataset_onpolicy/${key}/val
+        - models_onpolicy/${item}
         - stages/_common.py
         - stages/train_onpolicy.py
         - nbv/common/camera.py
@@ -509,6 +511,8 @@ stages:
         - onpolicy.model
         - onpolicy.share
         - onpolicy.aggregate
+        - onpolicy.train
+        - onpolicy.warm_start
       outs:
         - models_onpolicy/${key}
         - metrics/train_onpolicy/${key}/history.csv:

@@ -56,6 +56,12 @@ def test_project_params_load(params):
     (lambda r: r["evaluate"].update(unseen_per_class=0),
      "evaluate.unseen_per_class: must be null or >= 1"),
     (lambda r: r["dataset"].update(split_by="views"), "dataset.split_by: expected one of"),
+    (lambda r: r["onpolicy"].update(train={"seed": 3}), "onpolicy.train.seed: not a key"),
+    (lambda r: r["onpolicy"].update(train={"epochs": 0}), "onpolicy.train.epochs: must be >= 1"),
+    (lambda r: r["onpolicy"].update(train={"optimizer": "rmsprop"}),
+     "onpolicy.train.optimizer: expected one of"),
+    (lambda r: r["onpolicy"].update(warm_start=True, first_policies=["OracleDepth2"]),
+     "onpolicy.warm_start: round 1 starts from the paper-recipe CNN5D"),
 ])
 def test_bad_params_name_the_key(tmp_path, mutate, key):
     path = write_params(tmp_path, mutate)
@@ -63,6 +69,23 @@ def test_bad_params_name_the_key(tmp_path, mutate, key):
         load_params(path)
     assert key in str(info.value)
     assert str(path) in str(info.value)
+
+
+def test_round_training_overrides_reach_the_rounds_only(tmp_path):
+    """``onpolicy.train`` changes the recipe of the rounds' models (``round_train``) and
+    leaves ``train``, the paper-recipe models' recipe, as it is; {} is ``train`` itself."""
+    params = load_params(ROOT / "params.yaml")
+    assert params.onpolicy.train == {} and params.round_train is params.train
+    path = write_params(tmp_path, lambda r: r["onpolicy"].update(
+        train={"epochs": 12, "max_train_samples": None, "optimizer": "adam", "lr": 1e-4},
+        warm_start=True))
+    params = load_params(path)
+    rt = params.round_train
+    assert (rt.epochs, rt.max_train_samples, rt.optimizer, rt.lr) == (12, None, "adam", 1e-4)
+    assert (params.train.epochs, params.train.optimizer) == (5, "sgd")
+    assert dataclasses.replace(rt, epochs=5, max_train_samples=6000, optimizer="sgd",
+                               lr=0.001) == params.train
+    assert params.onpolicy.warm_start is True
 
 
 def test_unseen_rooms_default_to_the_exploration_rooms(tmp_path):

@@ -24,7 +24,8 @@ def dagger(tmp_path_factory):
     p["scenes"]["procedural_rooms"]["room_001"] = {"seed": 1, "shape": "L"}
     p["explore"]["validation_rooms"] = ["room_001"]
     p["onpolicy"].update(rounds={"r1": "r0", "r2": "r1", "r3": "r2"}, aggregate="all",
-                         beta=0.5, starts=2, steps=12)
+                         beta=0.5, starts=2, steps=12, warm_start=True,
+                         train={"epochs": p["train"]["epochs"] + 1})
     p["train"].update(target="value", value_horizon=3)
     (work / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
     repro(work)
@@ -51,6 +52,10 @@ def test_each_round_aggregates_every_state_and_trains_by_weight(dagger):
         assert t["sampling"] == "weighted" and t["n_train"] == 200  # max_train_samples draws
         assert t["n_train_pool"] == m["counts"]["train"]["total"]
         assert t["target"] == "value" and 0 < t["value_share_train"] <= 1
+        # onpolicy.train and warm_start: the rounds' own budget, each from the round before
+        assert t["epochs"] == _json(dagger, "models/CNN5D/metrics.json")["epochs"] + 1
+        prev = "r0" if r == "r1" else f"r{int(r[1]) - 1}"
+        assert t["warm_start"] == f"models_onpolicy/{prev}/CNN5D/model.pt"
 
 
 def test_later_rounds_mix_in_the_expert_and_value_their_states(dagger):

@@ -200,6 +200,29 @@ def test_adam_optimizer_is_used_and_recorded(tmp_path, monkeypatch):
     assert json.loads((tmp_path / "a" / "metrics.json").read_text())["optimizer"] == "adam"
 
 
+def test_warm_start_begins_at_the_checkpoint(learned, tmp_path):
+    """``init``: training starts from the checkpoint's weights, not the seed's fresh ones:
+    at a learning rate too small to move them, the weights stay the checkpoint's (and
+    the task stays learned) where a fresh start stays at chance; metrics.json names the
+    file. A checkpoint of another model is refused, naming the file."""
+    out, _, val = learned
+    init = load_checkpoint(out / "model.pt")
+    train = quadrant_data(64, 1, 5)
+    cfg = config(epochs=1, lr=1e-12)
+    warm = train_model("CNNDepth", train, val, cfg, tmp_path / "warm", seed=3, progress=False,
+                       init=init)
+    cold = train_model("CNNDepth", train, val, cfg, tmp_path / "cold", seed=3, progress=False)
+    w = _state(tmp_path / "warm")
+    for k, v in init.state_dict.items():
+        if v.dtype.is_floating_point and "running" not in k:  # batch norm's statistics move
+            torch.testing.assert_close(w[k], v, rtol=0, atol=1e-6)
+    assert warm["val_acc"] > 0.9 > 0.5 > cold["val_acc"]
+    assert warm["warm_start"] == (out / "model.pt").as_posix() and "warm_start" not in cold
+    with pytest.raises(ValueError, match="model.pt: a warm start of CNN2D needs"):
+        train_model("CNN2D", quadrant_data(8, 2, 0), quadrant_data(8, 2, 1), cfg,
+                    tmp_path / "x", seed=0, progress=False, init=init)
+
+
 def _state(out):
     return load_checkpoint(out / "model.pt").state_dict
 

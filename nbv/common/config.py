@@ -7,6 +7,7 @@ explore and on-policy stages and ``Params``, the whole file with its cross-secti
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -348,6 +349,12 @@ class Explore:
                                   f"(not 'pooled', the reports' name for all kinds), got {kind!r}")
 
 
+ROUND_TRAIN_KEYS = ("epochs", "batch_size", "lr", "momentum", "max_train_samples",
+                    "max_val_samples", "lr_schedule", "patience", "select", "optimizer")
+"""The ``train`` keys ``onpolicy.train`` may override: how long and how a round's model
+is trained. Not the target (the mixed dataset reads it), the seed, the inputs or the
+value horizon (the runs read those)."""
+
 ROUND0 = "r0"
 """The round before the first: the paper-recipe models of ``models/``, no on-policy samples."""
 
@@ -398,6 +405,14 @@ class Onpolicy:
     runs let OracleDepth2 decide each step with probability beta_r = beta ** (r - 1)
     (a seeded draw per step), the learner otherwise. 0 = the learner alone (the first
     round's policies are ``first_policies``)."""
+    train: dict[str, int | float | str | None] = field(default_factory=dict)
+    """Overrides of the ``train`` section for the rounds' models only (``ROUND_TRAIN_KEYS``:
+    the budget and the optimiser, e.g. ``{epochs: 10, max_train_samples: 30000,
+    optimizer: adam}``); the paper-recipe models keep ``train``. {} = the same recipe."""
+    warm_start: bool = False
+    """Round r's model starts from round r-1's weights (round 1's from the paper-recipe
+    ``models_onpolicy/r0/<model>``, so ``model`` must be among ``first_policies``), not
+    from a fresh initialisation; false = from scratch, every round."""
 
     @property
     def workers(self) -> int:
@@ -440,6 +455,15 @@ class Onpolicy:
             raise ConfigError(f"{key}.share: must be in [0, 1], got {self.share}")
         if not 0 <= self.beta <= 1:
             raise ConfigError(f"{key}.beta: must be in [0, 1], got {self.beta}")
+        for name in self.train:
+            if name not in ROUND_TRAIN_KEYS:
+                raise ConfigError(f"{key}.train.{name}: not a key the rounds may override "
+                                  f"(known: {', '.join(ROUND_TRAIN_KEYS)})")
+        if self.warm_start and self.rounds and self.model not in self.first_policies:
+            raise ConfigError(f"{key}.warm_start: round 1 starts from the paper-recipe "
+                              f"{self.model} (models_onpolicy/r0/{self.model}), which "
+                              f"first_policies {list(self.first_policies)} does not copy; "
+                              f"add {self.model} to first_policies or set warm_start: false")
 
     def policies(self, round_name: str) -> tuple[str, ...]:
         """The policies of a round: ``first_policies`` in the first, ``model`` after."""
@@ -482,6 +506,7 @@ class Params(DataParams):
                                   f"{section}; validation rooms are never trained on")
         check_onpolicy_rooms(self.onpolicy_rooms, self.explore.rooms, self.unseen_rooms,
                              self.dataset.train_rooms)
+        self.round_train  # noqa: B018 - raises ConfigError naming onpolicy.train.<key>
         for name in self.onpolicy.first_policies:
             if name in CNN_MODELS and name not in self.train.models:
                 raise ConfigError(f"onpolicy.first_policies: {name!r} is not trained "
@@ -496,6 +521,15 @@ class Params(DataParams):
             if model != self.onpolicy.model:
                 raise ConfigError(f"explore.strategies: {name!r}: the on-policy rounds train "
                                   f"{self.onpolicy.model} (onpolicy.model), not {model}")
+
+    @property
+    def round_train(self) -> Train:
+        """The ``train`` section the rounds' models train with: ``train`` with the
+        overrides of ``onpolicy.train`` (checked as ``train`` is)."""
+        if not self.onpolicy.train:
+            return self.train
+        return from_dict(Train, {**dataclasses.asdict(self.train), **self.onpolicy.train},
+                         "onpolicy.train")
 
     @property
     def onpolicy_rooms(self) -> tuple[str, ...]:

@@ -253,7 +253,8 @@ def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainCon
                 out_dir: str | Path, seed: int, progress: bool = True,
                 data_settings: dict | None = None,
                 weights: tuple[np.ndarray, np.ndarray] | None = None,
-                values: tuple[np.ndarray | None, np.ndarray | None] | None = None) -> dict:
+                values: tuple[np.ndarray | None, np.ndarray | None] | None = None,
+                init: checkpoint.Checkpoint | None = None) -> dict:
     """Train ``model_name`` and write model.pt, history.csv, metrics.json into ``out_dir``.
 
     Args:
@@ -270,6 +271,9 @@ def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainCon
             sample is left out of the pool. A CNN only.
         values: (train, val) (N, 4) move values (``nbv.learn.mix.split_values``; NaN rows:
             none) for ``train.target: value``; None: the data's own ``values`` if any.
+        init: a checkpoint of the same model (and input size) whose weights training
+            starts from (a warm start, ``onpolicy.warm_start``) instead of the seed's
+            initialisation; metrics.json names its file (``warm_start``). A CNN only.
     Returns:
         The content of metrics.json plus the timings ``TIMING_KEYS`` (not written).
     Raises:
@@ -313,6 +317,15 @@ def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainCon
         size = (data_settings or design.IMPLIED)["input_size"]
         model = make_model(model_name, cfg.mlp_weights_path, cfg.mlp_input_size,
                            size).to(device)
+        if init is not None:
+            if init.model != model_name or model_name in MLP_MODELS:
+                raise ValueError(f"{init.path}: a warm start of {model_name} needs a "
+                                 f"checkpoint of the same CNN, not of {init.model}")
+            try:
+                model.load_state_dict(init.state_dict, strict=True)
+            except RuntimeError as exc:
+                raise ValueError(f"{init.path}: its weights do not fit {model_name} "
+                                 f"(input size {size}): {exc}") from None
         if model_name in MLP_MODELS:  # frozen extractor: compute its features once
             train_data = _features(model.features, train_data, train_idx, batch_size, device,
                                    progress, f"{model_name} features (train)")
@@ -384,6 +397,8 @@ def train_model(model_name: str, train_data: Data, val_data: Data, cfg: TrainCon
                     for k, d in RECIPE_DEFAULTS.items() if getattr(cfg, k) != d})
     if cfg.patience is not None:
         metrics["epochs_run"] = len(history)
+    if init is not None:
+        metrics["warm_start"] = Path(init.path).as_posix()
     if weights is not None:
         metrics.update(sampling="weighted", n_train_pool=len(train_data),
                        n_val_pool=len(val_data))
