@@ -439,6 +439,7 @@ stages:
         - evaluate.unseen_rooms
         - onpolicy.share
         - onpolicy.aggregate
+        - onpolicy.train
         - train.target
       outs:
         - data/dataset_onpolicy/${key}

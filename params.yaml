@@ -211,8 +211,8 @@ onpolicy:                    # training states from the policies' own runs (DAgg
                              # probability beta ** (r - 1), the learner otherwise; 0 = learner
   train: {}                  # overrides of the train section for the rounds' models only:
                              # epochs, batch_size, lr, momentum, max_train_samples,
-                             # max_val_samples, lr_schedule, patience, select, optimizer;
-                             # e.g. {epochs: 10, max_train_samples: 30000}; {} = as train
+                             # max_val_samples, lr_schedule, patience, select, optimizer,
+                             # target, soft_temperature; e.g. {target: soft}; {} = as train
   warm_start: false          # true: round r's model starts from round r-1's weights (round
                              # 1's from the paper-recipe model), false: from scratch
   revisits: allow            # the runs' revisit rule (as explore.revisits, set apart from it)

@@ -23,14 +23,19 @@ A house's rooms are its proposed capture centres, counted here before the experi
 runs (``nbv.scenes.procedural_houses``, ``nbv.scenes.houses``: the houses stages' own
 functions), so the configuration lists exactly the rooms the stages will write.
 
-The recipe (``RECIPE``): the paper-recipe CNNDepth (CombGain's), CNN5D and CNN5DVisits
-(CNN5D with the visited views as a sixth channel); three on-policy rounds of CNN5D
-(``{r1: r0, r2: r1, r3: r2}``) with DAgger's aggregate (``onpolicy.aggregate: all``:
-every sample kept, ``onpolicy.share`` a sampling weight), the expert mixed into the
-learner's runs at beta_r = 0.5 ** (r - 1), and value targets over 10 moves
-(``train.target: value``, ``train.value_horizon: 10``); every hand-made strategy and
-every learned model explored on the validation and the test rooms, ``explore.ours:
-null`` chosen on validation (``quality.ours_chosen_on: validation``).
+The recipe (``RECIPES``, ``--recipe``): the paper-recipe CNNDepth (CombGain's), CNN5D
+and CNN5DVisits (CNN5D with the visited views as a sixth channel); three on-policy
+rounds of CNN5D (``{r1: r0, r2: r1, r3: r2}``) with DAgger's aggregate
+(``onpolicy.aggregate: all``: every sample kept, ``onpolicy.share`` a sampling weight)
+and the expert mixed into the learner's runs at beta_r = 0.5 ** (r - 1); the rounds'
+targets: ``soft`` (the default, chosen on the validation rooms by
+``scripts/round_variants.py``): soft targets of the OracleDepth2 gains for the rounds'
+models only (``onpolicy.train: {target: soft}``); ``value``: value targets over 10
+moves (``train.target: value``, ``train.value_horizon: 10``), the first three-seed
+run's. Every hand-made strategy and every learned model is explored on the validation
+and the test rooms, ``explore.ours: null`` chosen on validation
+(``quality.ours_chosen_on: validation``). A recipe's experiments are
+``RECIPE_NAMES[recipe]-s<seed>`` and its results ``eval/benchmark/<recipe>/``.
 
 ``--seeds``: one experiment per training seed (``train.seed``: the weights, dropout,
 shuffles and the on-policy start views), named ``<name>-s<seed>``; DVC's run cache
@@ -92,10 +97,8 @@ MESH_HOUSES = {"morse_house": {"path": "tests/data/morse_apartment.ply", "up_axi
 """The MORSE apartment (the default mesh room ``morse``) taken as a house: its rooms."""
 ROUNDS = {"r1": "r0", "r2": "r1", "r3": "r2"}
 LEARNED = ("CNN5D", "CNN5DVisits", *(f"CNN5D@{r}" for r in ROUNDS))
-RECIPE = {
+_COMMON = {
     "train.models": "[CNNDepth,CNN5D,CNN5DVisits]",
-    "train.target": "value",
-    "train.value_horizon": "10",
     "onpolicy.aggregate": "all",
     "onpolicy.beta": "0.5",
     "onpolicy.model": "CNN5D",
@@ -104,7 +107,17 @@ RECIPE = {
     "explore.ours": "null",
     "evaluate.unseen_rooms": "[]",
 }
-"""What the benchmark sets besides the rooms (module docstring)."""
+RECIPES = {
+    "soft": {**_COMMON, "~onpolicy.train": None, "+onpolicy.train": "{target:soft}"},
+    "value": {**_COMMON, "train.target": "value", "train.value_horizon": "10"},
+}
+RECIPE_NAMES = {"soft": "benchmark-soft", "value": "benchmark"}
+"""The experiments' names by recipe (``value``'s: the first three-seed run's)."""
+"""What the benchmark sets besides the rooms (module docstring): ``soft``, the rounds'
+soft targets of the OracleDepth2 gains (``onpolicy.train: {target: soft}``, chosen on the
+validation rooms by ``scripts/round_variants.py``; the paper-recipe models keep the hard
+label), or ``value``, value targets over 10 moves for every model (the recipe of the
+first three-seed run)."""
 EXPORT = ("eval/exploration/metrics.json", "eval/exploration/paired.json",
           "eval/exploration/timing.json",
           "eval/exploration/findings.md",
@@ -152,8 +165,9 @@ def room_sets(raw: dict) -> dict[str, list[str]]:
             "house_rooms": [*test_houses, *val_houses, *mesh_house]}
 
 
-def overrides(raw: dict, sets: dict[str, list[str]], seed: int) -> list[str]:
-    """The ``-S`` overrides of training seed ``seed``, in order."""
+def overrides(raw: dict, sets: dict[str, list[str]], seed: int,
+              recipe: str = "soft") -> list[str]:
+    """The ``-S`` overrides of training seed ``seed`` under ``RECIPES[recipe]``, in order."""
     new_rooms = [*TRAIN_EXTRA, *TEST_PROCEDURAL, *VALIDATION_PROCEDURAL, *sets["house_rooms"]]
     clash = set(new_rooms) & set(raw["rooms"])
     if clash:
@@ -171,7 +185,7 @@ def overrides(raw: dict, sets: dict[str, list[str]], seed: int) -> list[str]:
         house, k = r.rsplit("_", 1)
         out.append(f"+scenes.house_rooms.{r}={{house:{house},centre:{k}}}")
     out += ["~onpolicy.rounds", f"+onpolicy.rounds={_dict(ROUNDS)}"]
-    out += [f"{k}={v}" for k, v in RECIPE.items()]
+    out += [k if v is None else f"{k}={v}" for k, v in RECIPES[recipe].items()]  # ~: delete
     return out + [f"train.seed={seed}"]
 
 
@@ -425,7 +439,8 @@ def summary_markdown(sm: dict) -> str:
 
 
 def export(name: str, seeds: list[int], baseline: str, out_dir: Path,
-           wall_s: dict[str, float | None], known: dict[str, str] | None = None) -> dict:
+           wall_s: dict[str, float | None], known: dict[str, str] | None = None,
+           recipe: str | None = None) -> dict:
     """Each seed's files into ``out_dir/seed_<k>/`` and the summary; ``known``: the
     experiment commits of seeds an earlier summary holds (exported again from there)."""
     import dvc.api
@@ -460,7 +475,8 @@ def export(name: str, seeds: list[int], baseline: str, out_dir: Path,
         kinds.update({room: kind for kind, e in report["by_kind"].items() if kind != POOLED
                       for room in e["rooms"]})
     paired = paired_over_seeds(runs, {k: s["ours"] for k, s in per_seed.items()}, kinds)
-    sm = {"name": name, "baseline": baseline, "wall_s": wall_s, "seeds": len(per_seed),
+    sm = {"name": name, **({"recipe": recipe} if recipe else {}), "baseline": baseline,
+          "wall_s": wall_s, "seeds": len(per_seed),
           "per_seed": per_seed, "over_seeds": over_seeds(per_seed),
           "strategies_over_seeds": strategies_over_seeds(per_seed),
           "paired_over_seeds": paired, "targets": targets(paired, train_kinds)}
@@ -474,17 +490,23 @@ def export(name: str, seeds: list[int], baseline: str, out_dir: Path,
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seeds", type=int, nargs="+", default=[0], help="training seeds (train.seed)")
-    p.add_argument("--name", default="benchmark", help="experiments are <name>-s<seed>")
+    p.add_argument("--recipe", choices=list(RECIPES), default="soft",
+                   help="the rounds' recipe (RECIPES; default: the one chosen on validation)")
+    p.add_argument("--name", default=None,
+                   help="experiments are <name>-s<seed> (default: RECIPE_NAMES[recipe])")
     p.add_argument("--workspace", action="store_true",
                    help="dvc exp run in the workspace itself (default: --temp)")
     p.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE",
                    help="more -S overrides, applied last")
     p.add_argument("--dry", action="store_true", help="print and check; run nothing")
-    p.add_argument("--out", type=Path, default=ROOT / "eval" / "benchmark")
+    p.add_argument("--out", type=Path, default=None,
+                   help="default: eval/benchmark/<recipe>")
     p.add_argument("--export", action="store_true",
                    help="only write the results of experiments already run")
     p.add_argument("--baseline", default="HEAD", help="--export: the commit they ran from")
     args = p.parse_args(argv)
+    args.name = args.name or RECIPE_NAMES[args.recipe]
+    args.out = args.out or ROOT / "eval" / "benchmark" / args.recipe
     baseline = subprocess.run(["git", "rev-parse", args.baseline], cwd=ROOT, check=True,
                               capture_output=True, text=True).stdout.strip()
     raw = yaml.safe_load(subprocess.run(["git", "show", f"{baseline}:params.yaml"], cwd=ROOT,
@@ -498,7 +520,7 @@ def main(argv=None) -> None:
         print(f"benchmark rooms: {len(sets['train'])} training, {len(sets['validation'])} "
               f"validation, {len(sets['test'])} test", flush=True)
         for seed in args.seeds:
-            ovr = overrides(raw, sets, seed) + list(args.set)
+            ovr = overrides(raw, sets, seed, args.recipe) + list(args.set)
             check(ovr)
             if args.dry:
                 print("\n".join(ovr))
@@ -510,7 +532,7 @@ def main(argv=None) -> None:
             return
     known = {k: v["experiment_commit"] for k, v in earlier.get("per_seed", {}).items()
              if int(k) not in args.seeds or args.export}
-    sm = export(args.name, seeds, baseline, args.out, wall, known)
+    sm = export(args.name, seeds, baseline, args.out, wall, known, args.recipe)
     print(json.dumps({"name": args.name, "seeds": seeds, "wall_s": sm["wall_s"],
                       "ours": {k: s["ours"] for k, s in sm["per_seed"].items()}}))
 

@@ -34,7 +34,8 @@ def main(argv=None) -> None:
                                            exclude_rooms=held_out, progress=True,
                                            expect=design.data_settings(params.samples),
                                            aggregate=params.onpolicy.aggregate,
-                                           all_zero=("by_value" if params.train.target == "value"
+                                           all_zero=("by_value"
+                                                     if params.round_train.target == "value"
                                                      else "drop"))
     write_json(args.manifest, manifest)
     for s in SPLITS:

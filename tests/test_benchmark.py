@@ -50,10 +50,11 @@ def test_the_recipe_is_the_one_documented(configured):
     _, params = configured
     doc = (ROOT / "docs" / "results-benchmark.md").read_text()
     for key, value in (("onpolicy.aggregate", params.onpolicy.aggregate),
-                       ("onpolicy.beta", params.onpolicy.beta),
-                       ("train.target", params.train.target),
-                       ("train.value_horizon", params.train.value_horizon)):
+                       ("onpolicy.beta", params.onpolicy.beta)):
         assert f"`{key}: {value}`" in doc, key
+    # the default recipe (soft): the rounds' soft targets, the paper-recipe models' labels
+    assert params.round_train.target == "soft" and params.train.target == "hard"
+    assert params.train.value_horizon == 0 and "`onpolicy.train: {target: soft}`" in doc
     rounds = ", ".join(f"{k}: {v}" for k, v in params.onpolicy.rounds.items())
     assert f"`onpolicy.rounds: {{{rounds}}}`" in doc
     assert params.train.seed == 2 and params.explore.ours is None

@@ -60,6 +60,8 @@ def test_project_params_load(params):
     (lambda r: r["onpolicy"].update(train={"epochs": 0}), "onpolicy.train.epochs: must be >= 1"),
     (lambda r: r["onpolicy"].update(train={"optimizer": "rmsprop"}),
      "onpolicy.train.optimizer: expected one of"),
+    (lambda r: r["onpolicy"].update(train={"target": "value"}),
+     "onpolicy.train.target: value needs value_horizon >= 1"),
     (lambda r: r["onpolicy"].update(warm_start=True, first_policies=["OracleDepth2"]),
      "onpolicy.warm_start: round 1 starts from the paper-recipe CNN5D"),
 ])
@@ -77,14 +79,16 @@ def test_round_training_overrides_reach_the_rounds_only(tmp_path):
     params = load_params(ROOT / "params.yaml")
     assert params.onpolicy.train == {} and params.round_train is params.train
     path = write_params(tmp_path, lambda r: r["onpolicy"].update(
-        train={"epochs": 12, "max_train_samples": None, "optimizer": "adam", "lr": 1e-4},
+        train={"epochs": 12, "max_train_samples": None, "optimizer": "adam", "lr": 1e-4,
+               "target": "soft"},
         warm_start=True))
     params = load_params(path)
     rt = params.round_train
-    assert (rt.epochs, rt.max_train_samples, rt.optimizer, rt.lr) == (12, None, "adam", 1e-4)
-    assert (params.train.epochs, params.train.optimizer) == (5, "sgd")
+    assert (rt.epochs, rt.max_train_samples, rt.optimizer, rt.lr, rt.target) == (
+        12, None, "adam", 1e-4, "soft")
+    assert (params.train.epochs, params.train.optimizer, params.train.target) == (5, "sgd", "hard")
     assert dataclasses.replace(rt, epochs=5, max_train_samples=6000, optimizer="sgd",
-                               lr=0.001) == params.train
+                               lr=0.001, target="hard") == params.train
     assert params.onpolicy.warm_start is True
 
 

@@ -350,10 +350,11 @@ class Explore:
 
 
 ROUND_TRAIN_KEYS = ("epochs", "batch_size", "lr", "momentum", "max_train_samples",
-                    "max_val_samples", "lr_schedule", "patience", "select", "optimizer")
-"""The ``train`` keys ``onpolicy.train`` may override: how long and how a round's model
-is trained. Not the target (the mixed dataset reads it), the seed, the inputs or the
-value horizon (the runs read those)."""
+                    "max_val_samples", "lr_schedule", "patience", "select", "optimizer",
+                    "target", "soft_temperature")
+"""The ``train`` keys ``onpolicy.train`` may override: how long, how and against what a
+round's model is trained (the mixed datasets read the target too). Not the seed, the
+inputs or the value horizon (the runs read those)."""
 
 ROUND0 = "r0"
 """The round before the first: the paper-recipe models of ``models/``, no on-policy samples."""
@@ -407,8 +408,8 @@ class Onpolicy:
     round's policies are ``first_policies``)."""
     train: dict[str, int | float | str | None] = field(default_factory=dict)
     """Overrides of the ``train`` section for the rounds' models only (``ROUND_TRAIN_KEYS``:
-    the budget and the optimiser, e.g. ``{epochs: 10, max_train_samples: 30000,
-    optimizer: adam}``); the paper-recipe models keep ``train``. {} = the same recipe."""
+    the budget, the optimiser, the target, e.g. ``{target: soft, epochs: 10}``); the
+    paper-recipe models keep ``train``. {} = the same recipe."""
     warm_start: bool = False
     """Round r's model starts from round r-1's weights (round 1's from the paper-recipe
     ``models_onpolicy/r0/<model>``, so ``model`` must be among ``first_policies``), not
