@@ -13,11 +13,13 @@
 #              after make large only the round and what follows run
 # make benchmark [SEEDS="0 1 2"] : the benchmark that can tell (docs/results-benchmark.md):
 #              training, validation and test rooms of three kinds, three DAgger rounds with
-#              value targets, ours chosen on validation; one DVC experiment per seed, results
-#              in eval/benchmark/ (about 1.5 h a seed from an empty cache on a 2-core machine)
+#              soft targets (RECIPE=value: value targets), ours chosen on validation; one DVC
+#              experiment per seed, results in eval/benchmark/<recipe>/ (about 1.5 h a seed
+#              from an empty cache on a 2-core machine)
 PYTHON ?= python3
 JOBS   ?= 1
 SEEDS  ?= 0
+RECIPE ?= soft
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
@@ -52,7 +54,7 @@ large-onpolicy: venv
 	  --onpolicy $(LARGE_ONPOLICY_ROOMS)
 
 benchmark: venv
-	$(BIN)/python scripts/benchmark.py --seeds $(SEEDS)
+	$(BIN)/python scripts/benchmark.py --seeds $(SEEDS) --recipe $(RECIPE)
 
 lint: venv
 	$(BIN)/ruff check --no-cache .
