@@ -105,19 +105,26 @@ def weights_kept(source: np.ndarray, label: np.ndarray, policy: np.ndarray, name
     return w
 
 
-def kept_weights(dataset: Path, split: str, share: float, policies: tuple[str, ...] | None,
-                 round_name: str) -> np.ndarray:
-    """``weights_kept`` of a mixed dataset's split, its policies named ``<round>/<policy>``."""
+def split_provenance(dataset: Path, split: str) -> tuple[dict[str, np.ndarray], list[str]]:
+    """A mixed dataset's split: its samples' ``source``, ``label`` and ``policy`` and its
+    policies' names (``<round>/<policy>``), read once for every variant."""
     from nbv.learn.inputs import find_shards
     from nbv.learn.shards import load_shards, read_attrs
 
     paths = find_shards(dataset, split)
     arrays, _ = load_shards(paths, ["source", "label", "policy"])
     names = read_attrs(paths[0])["policies"]
-    names = names.split(",") if isinstance(names, str) else [str(n) for n in names]
+    return arrays, names.split(",") if isinstance(names, str) else [str(n) for n in names]
+
+
+def kept_weights(provenance: tuple[dict[str, np.ndarray], list[str]], share: float,
+                 policies: tuple[str, ...] | None, round_name: str, where: Path) -> np.ndarray:
+    """``weights_kept`` of a split's ``split_provenance`` (``where``: its dataset, for the
+    error of a policy the round lacks)."""
+    arrays, names = provenance
     keep = None if policies is None else {f"{round_name}/{p}" for p in policies}
     if keep is not None and keep - set(names):
-        sys.exit(f"error: {dataset}: no on-policy states of {sorted(keep - set(names))} "
+        sys.exit(f"error: {where}: no on-policy states of {sorted(keep - set(names))} "
                  f"(the round's policies: {', '.join(names)})")
     return weights_kept(arrays["source"], arrays["label"], arrays["policy"], names, keep, share)
 
@@ -136,6 +143,7 @@ def train_variants(params, round_name: str, previous: str, names: list[str], see
     settings = design.data_settings(params.samples)
     dataset = Path("data/dataset_onpolicy") / round_name
     values = tuple(split_values(dataset, s) for s in ("train", "val"))
+    provenance = tuple(split_provenance(dataset, s) for s in ("train", "val"))
     data: dict[str, tuple] = {}
     out = {}
     for name in names:
@@ -145,8 +153,8 @@ def train_variants(params, round_name: str, previous: str, names: list[str], see
             data.clear()  # one model's inputs in memory at a time
             data[model] = tuple(open_split(dataset, s, model, params.base.depth_max_m, settings,
                                            params.train.partition) for s in ("train", "val"))
-        weights = tuple(kept_weights(dataset, s, params.onpolicy.share, v.policies, round_name)
-                        for s in ("train", "val"))
+        weights = tuple(kept_weights(p, params.onpolicy.share, v.policies, round_name, dataset)
+                        for p in provenance)
         init = None
         if v.warm:
             folder = Path("models_onpolicy") / previous / model
