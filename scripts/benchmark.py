@@ -111,13 +111,13 @@ RECIPES = {
     "soft": {**_COMMON, "~onpolicy.train": None, "+onpolicy.train": "{target:soft}"},
     "value": {**_COMMON, "train.target": "value", "train.value_horizon": "10"},
 }
-RECIPE_NAMES = {"soft": "benchmark-soft", "value": "benchmark"}
-"""The experiments' names by recipe (``value``'s: the first three-seed run's)."""
 """What the benchmark sets besides the rooms (module docstring): ``soft``, the rounds'
 soft targets of the OracleDepth2 gains (``onpolicy.train: {target: soft}``, chosen on the
 validation rooms by ``scripts/round_variants.py``; the paper-recipe models keep the hard
 label), or ``value``, value targets over 10 moves for every model (the recipe of the
-first three-seed run)."""
+first three-seed run); ``~key``: a deletion (no value)."""
+RECIPE_NAMES = {"soft": "benchmark-soft", "value": "benchmark"}
+"""The experiments' names by recipe (``value``'s: the first three-seed run's)."""
 EXPORT = ("eval/exploration/metrics.json", "eval/exploration/paired.json",
           "eval/exploration/timing.json",
           "eval/exploration/findings.md",
