@@ -45,10 +45,11 @@ the workspace (``dvc exp run --temp``: the workspace is left as it is);
 experiment's outputs there and leaves ``params.yaml`` holding its parameters (the
 overrides are always made on the baseline commit's ``params.yaml``). Afterwards, and
 with ``--export`` alone, the experiments' results are read (``dvc.api.read`` at their
-commits) into ``eval/benchmark/`` (tracked): per seed the test and validation reports,
-and ``summary.json`` / ``summary.md`` with the quality figures per seed and their mean
-and spread over seeds; the seeds of an earlier summary are kept (run ``SEEDS=1`` after
-``SEEDS=0`` and the summary holds both). ``--dry`` prints the overrides and checks them
+commits) into ``eval/benchmark/`` (tracked): per seed the test and validation reports
+and its runs (``runs.csv``), and ``summary.json`` / ``summary.md`` with the quality
+figures per seed and their mean and spread over seeds; the seeds of an earlier summary
+are kept (run ``SEEDS=1`` after ``SEEDS=0`` and the summary holds both), from the
+tracked record alone when their experiments are not in the clone (``export``). ``--dry`` prints the overrides and checks them
 (``nbv.common.config.load_params``) without running anything. The last line printed is
 one line of JSON.
 
@@ -128,6 +129,11 @@ EXPORT = ("eval/exploration/metrics.json", "eval/exploration/paired.json",
           *(f"metrics/dataset_onpolicy/{r}.json" for r in ROUNDS),
           *(f"data/onpolicy/{r}/{r}/summary.json" for r in ROUNDS))
 """The files of each experiment copied into ``--out/seed_<k>/`` (same relative paths)."""
+RUNS_CSV = "runs.csv"
+"""Each exported seed's runs (``runs_of_coverage``: strategy, room, start, final coverage,
+AUC) in ``--out/seed_<k>/``: the pairing over seeds is rebuilt from git alone when the
+experiment itself (its commit, its DVC outputs) is gone."""
+RUNS_COLUMNS = ("strategy", "room", "start", "final", "auc")
 
 
 def _dict(d: dict) -> str:
@@ -276,19 +282,84 @@ def runs_of_coverage(text: str) -> dict[tuple[str, str, int], tuple[float, float
     return {k: (v[-1], float(np.mean(v))) for k, v in cov.items()}
 
 
+def runs_csv(runs: dict[tuple[str, str, int], tuple[float, float]]) -> str:
+    """``RUNS_CSV``'s text of ``runs_of_coverage``'s runs (sorted; the figures exact)."""
+    lines = [",".join(RUNS_COLUMNS)]
+    lines += [f"{s},{room},{start},{f!r},{a!r}" for (s, room, start), (f, a) in sorted(runs.items())]
+    return "\n".join(lines) + "\n"
+
+
+def read_runs_csv(text: str, where: str) -> dict[tuple[str, str, int], tuple[float, float]]:
+    """``runs_csv``'s text back into runs (``where``: the file, for the error)."""
+    import csv
+    import io
+
+    rows = csv.reader(io.StringIO(text))
+    header = tuple(next(rows, ()))
+    if header != RUNS_COLUMNS:
+        raise ValueError(f"{where}: columns {header}, expected {RUNS_COLUMNS}")
+    return {(s, room, int(start)): (float(f), float(a)) for s, room, start, f, a in rows}
+
+
+def _fold_aggregates(e: dict, diff: dict, per_seed: dict, aggregates: list[dict]) -> None:
+    """Fold seeds known only by their own paired figures (``aggregates``: entries of
+    ``seed_summary``'s ``ours_vs``: runs, rooms, mean, per-run SE and room-clustered SE)
+    into ``e``, the pairing of the seeds whose runs are known (``diff``: their
+    differences). Every seed runs the same (room, start) set, so the combined
+    cluster-robust residual of a room is the sum of the seeds' own (the seeds' mean
+    shifts cancel within a room): the combined room-clustered SE is at most the
+    run-weighted mean of the parts' (``se_rooms_bound``), the mean and the per-run SE are
+    exact."""
+    from nbv.explore.simulate import clustered_standard_error, standard_error
+
+    parts = []  # (runs, rooms, {metric: (mean, se, se_rooms)})
+    if e["runs"]:
+        parts.append((e["runs"], e["rooms"],
+                      {m: (float(np.mean(diff[m])), standard_error(diff[m]),
+                           clustered_standard_error(diff[m], e["_rooms"]))
+                       for m in ("final", "auc")}))
+        per = {e["runs"] // e["seeds"], *(a["runs"] for a in aggregates)}
+        if e["runs"] % e["seeds"] or len(per) > 1:
+            raise ValueError("seeds with different runs cannot be paired over seeds")
+    for a in aggregates:
+        parts.append((a["runs"], a["rooms"], {m: (a[f"{m}_mean"], a[f"{m}_se"], a[f"{m}_se_rooms"])
+                                              for m in ("final", "auc")}))
+        for m in ("final", "auc"):
+            per_seed[m].append(a[f"{m}_mean"])
+    if len({rooms for _, rooms, _ in parts}) > 1:
+        raise ValueError("seeds with different rooms cannot be paired over seeds")
+    n = sum(k for k, _, _ in parts)
+    e.update(runs=n, rooms=parts[0][1], seeds=len(per_seed["final"]), se_rooms_bound=True)
+    for m in ("final", "auc"):
+        mean = sum(k * f[m][0] for k, _, f in parts) / n
+        # the per-run SE: the parts' sums of squares about the combined mean
+        ss = sum((k - 1) * (f[m][1] or 0.0) ** 2 * k + k * (f[m][0] - mean) ** 2
+                 for k, _, f in parts)
+        se_rooms = [f[m][2] for _, _, f in parts]
+        e[f"{m}_mean"] = round(mean, 6)
+        e[f"{m}_se"] = round(float(np.sqrt(ss / (n - 1) / n)), 6) if n > 1 else None
+        e[f"{m}_se_rooms"] = (None if None in se_rooms else
+                              round(sum(k * s for (k, _, _), s in zip(parts, se_rooms)) / n, 6))
+
+
 def paired_over_seeds(runs: dict[str, dict], ours: dict[str, str], kinds: dict[str, str],
-                      against=HANDMADE) -> dict[str, dict[str, dict]]:
+                      against=HANDMADE, aggregates: dict[str, dict] | None = None
+                      ) -> dict[str, dict[str, dict]]:
     """Ours (each seed's own, chosen on validation) minus each strategy of ``against``,
     paired over the same (seed, room, start) runs of every seed, per kind and pooled:
     the mean, the per-run SE and the SE clustered by room (a room's runs of every seed
     one cluster: ``nbv.explore.simulate.clustered_standard_error``), and the spread over
     seeds of the per-seed means (``seed_std``: what a room-clustered SE does not see, a
     shift every room shares). ``runs``: seed -> ``runs_of_coverage``; ``kinds``: room ->
-    kind."""
+    kind. ``aggregates``: seed -> that seed's own paired figures (``seed_summary``'s
+    ``ours_vs``) for a seed whose runs are gone: folded in by ``_fold_aggregates``, the
+    clustered SE then an upper bound (``se_rooms_bound``)."""
     from nbv.explore.simulate import POOLED, clustered_standard_error, standard_error
 
+    aggregates = aggregates or {}
     out: dict[str, dict[str, dict]] = {}
-    for kind in [*sorted(set(kinds.values())), POOLED]:
+    known_kinds = set(kinds.values()) | {k for a in aggregates.values() for k in a} - {POOLED}
+    for kind in [*sorted(known_kinds), POOLED]:
         out[kind] = {}
         for b in against:
             diff = {"final": [], "auc": []}
@@ -304,14 +375,22 @@ def paired_over_seeds(runs: dict[str, dict], ours: dict[str, str], kinds: dict[s
                     diff[m] += d
                     per_seed[m].append(float(np.mean(d)))
                 rooms += [k[0] for k in keys]
-            if not rooms:
+            parts = [a[kind][b] for a in aggregates.values() if b in a.get(kind, {})]
+            if not rooms and not parts:
                 continue
             e = {"runs": len(rooms), "rooms": len(set(rooms)), "seeds": len(per_seed["final"])}
+            if parts:
+                e["_rooms"] = rooms
+                _fold_aggregates(e, diff, per_seed, parts)
+                del e["_rooms"]
+            else:
+                for m in ("final", "auc"):
+                    e[f"{m}_mean"] = round(float(np.mean(diff[m])), 6)
+                    se = standard_error(diff[m])
+                    se_rooms = clustered_standard_error(diff[m], rooms)
+                    e[f"{m}_se"] = None if se is None else round(se, 6)
+                    e[f"{m}_se_rooms"] = None if se_rooms is None else round(se_rooms, 6)
             for m in ("final", "auc"):
-                e[f"{m}_mean"] = round(float(np.mean(diff[m])), 6)
-                se, se_rooms = standard_error(diff[m]), clustered_standard_error(diff[m], rooms)
-                e[f"{m}_se"] = None if se is None else round(se, 6)
-                e[f"{m}_se_rooms"] = None if se_rooms is None else round(se_rooms, 6)
                 e[f"{m}_seed_std"] = (round(float(np.std(per_seed[m], ddof=1)), 6)
                                       if len(per_seed[m]) > 1 else None)
             out[kind][b] = e
@@ -364,7 +443,8 @@ def _f(x, d=3) -> str:
 
 
 def summary_markdown(sm: dict) -> str:
-    lines = [f"# The benchmark (`{sm['name']}`, baseline {sm['baseline'][:7]})", "",
+    bases = sorted({s.get("baseline", sm["baseline"])[:7] for s in sm["per_seed"].values()})
+    lines = [f"# The benchmark (`{sm['name']}`, baseline {', '.join(bases)})", "",
              f"Seeds: {', '.join(sm['per_seed'])}. Wall time per seed: "
              + ", ".join(f"{k}: {_f(w / 60 if w else None, 1)} min"
                          for k, w in sm["wall_s"].items()) + ".", ""]
@@ -411,20 +491,30 @@ def summary_markdown(sm: dict) -> str:
         lines += ["", "## Paired over seeds", "",
                   f"Ours ({ours}) minus each hand-made strategy over the runs of every seed "
                   "(the same rooms and starts), SE clustered by room (a room's runs of every "
-                  "seed one cluster); seed std: the spread of the per-seed means.", "",
-                  "| kind | vs | runs | final | SE | seed std | AUC | SE | seed std |",
+                  "seed one cluster); seed std: the spread of the per-seed means."]
+        missing = sm.get("runs_missing") or []
+        if missing:
+            lines[-1] += (
+                f" The runs of seed {', '.join(missing)} are not in this record (its "
+                "experiment's DVC outputs are gone): it enters by its own paired figures, so "
+                "the means and per-run SEs are exact and a clustered SE marked ≤ is an upper "
+                "bound (the run-weighted mean of the parts' clustered SEs: every seed runs "
+                "the same rooms and starts, so a room's residuals over seeds add up).")
+        lines += ["", "| kind | vs | runs | final | SE | seed std | AUC | SE | seed std |",
                   "|---|---|---|---|---|---|---|---|---|"]
         for kind, vs in sm["paired_over_seeds"].items():
             for b, e in vs.items():
+                le = "≤ " if e.get("se_rooms_bound") else ""
                 lines.append(f"| {kind} | {b} | {e['runs']} | {_f(e['final_mean'])} | "
-                             f"{_f(e['final_se_rooms'])} | {_f(e['final_seed_std'])} | "
-                             f"{_f(e['auc_mean'])} | {_f(e['auc_se_rooms'])} | "
+                             f"{le}{_f(e['final_se_rooms'])} | {_f(e['final_seed_std'])} | "
+                             f"{_f(e['auc_mean'])} | {le}{_f(e['auc_se_rooms'])} | "
                              f"{_f(e['auc_seed_std'])} |")
         t = sm["targets"]
+        sep = "; SE ≤" if missing else " ±"
 
         def line(what, j):
             return (f"- {what}: **{'met' if j['met'] else 'missed'}** "
-                    f"({j['mean']:+.3f} ± {_f(j['se_rooms'])})")
+                    f"({j['mean']:+.3f}{sep} {_f(j['se_rooms'])})")
         lines += ["", "Targets (above: by more than 2 room-clustered SE):", "",
                   line("final coverage above BaseGain's", t["final_above_basegain"]),
                   line("AUC above CombGain's", t["auc_above_combgain"]),
@@ -438,48 +528,89 @@ def summary_markdown(sm: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _in_git(commit: str) -> bool:
+    return subprocess.run(["git", "cat-file", "-e", f"{commit}^{{commit}}"], cwd=ROOT,
+                          capture_output=True).returncode == 0
+
+
+def train_kinds_of(entry: dict) -> set[str]:
+    """The room kinds a seed trained on: its ``train_kinds``, or (a summary written before
+    they were recorded) its test kinds less the ones it left out."""
+    if "train_kinds" in entry:
+        return set(entry["train_kinds"])
+    return set(entry["room_kinds"]) - set(entry["leave_one_kind_out"])
+
+
 def export(name: str, seeds: list[int], baseline: str, out_dir: Path,
            wall_s: dict[str, float | None], known: dict[str, str] | None = None,
-           recipe: str | None = None) -> dict:
-    """Each seed's files into ``out_dir/seed_<k>/`` and the summary; ``known``: the
-    experiment commits of seeds an earlier summary holds (exported again from there)."""
+           recipe: str | None = None, earlier: dict | None = None) -> dict:
+    """Each seed's files into ``out_dir/seed_<k>/`` (with ``RUNS_CSV``) and the summary;
+    ``known``: the experiment commits of seeds an earlier summary holds (exported again
+    from there). A seed whose experiment commit is not in this clone (an earlier
+    summary's, from another clone whose DVC cache is gone) keeps its entry of the earlier
+    summary (``earlier``) and its tracked ``seed_<k>/``: its runs are read from its
+    ``RUNS_CSV``, or, without one, it enters the pairing over seeds by its own paired
+    figures (``paired_over_seeds``' ``aggregates``: the clustered SE an upper bound)."""
     import dvc.api
 
     from nbv.explore.simulate import POOLED
 
-    per_seed, runs, kinds, train_kinds = {}, {}, {}, set()
+    per_seed, runs, aggregates, kinds, train_kinds = {}, {}, {}, {}, set()
     for seed in seeds:
         commit = (known or {}).get(str(seed)) or experiment_commit(f"{name}-s{seed}", baseline)
-        files = {}
-        for f in EXPORT:
-            files[f] = dvc.api.read(f, repo=str(ROOT), rev=commit, mode="rb")
-            path = out_dir / f"seed_{seed}" / f
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_bytes(files[f])
-        with tempfile.TemporaryDirectory() as tmp:
-            path = Path(tmp) / "params.yaml"
-            path.write_text(dvc.api.read("params.yaml", repo=str(ROOT), rev=commit))
-            params = load_params(path)
-        seed_kinds = {params.explore.room_kind(r, params.scenes)
-                      for r in params.dataset.train_rooms}
-        train_kinds |= seed_kinds
-        report = json.loads(files["eval/exploration/metrics.json"])
-        parent = subprocess.run(["git", "rev-parse", f"{commit}^"], cwd=ROOT, check=True,
-                                capture_output=True, text=True).stdout.strip()
-        per_seed[str(seed)] = {"experiment_commit": commit, "baseline": parent, **seed_summary(
-            report, json.loads(files["eval/exploration/paired.json"])["paired"],
-            json.loads(files["eval/exploration/validation/metrics.json"]), seed_kinds,
-            json.loads(files["eval/exploration/timing.json"]))}
-        runs[str(seed)] = runs_of_coverage(dvc.api.read(
-            "eval/exploration/coverage.csv", repo=str(ROOT), rev=commit))
+        folder = out_dir / f"seed_{seed}"
+        if not _in_git(commit):
+            entry = (earlier or {}).get("per_seed", {}).get(str(seed))
+            if entry is None:
+                raise SystemExit(f"error: seed {seed}: experiment commit {commit[:7]} is not in "
+                                 f"this clone and {out_dir / 'summary.json'} has no entry for it")
+            per_seed[str(seed)] = entry
+            train_kinds |= train_kinds_of(entry)
+            report = json.loads((folder / "eval/exploration/metrics.json").read_text())
+            if (folder / RUNS_CSV).is_file():
+                runs[str(seed)] = read_runs_csv((folder / RUNS_CSV).read_text(), str(folder / RUNS_CSV))
+                how = f"its runs from {folder / RUNS_CSV}"
+            else:
+                aggregates[str(seed)] = entry["ours_vs"]
+                how = "its own paired figures (no runs: the clustered SE over seeds is a bound)"
+            print(f"seed {seed}: experiment commit {commit[:7]} is not in this clone: its "
+                  f"figures are {out_dir / 'summary.json'}'s, {how}", flush=True)
+        else:
+            files = {}
+            for f in EXPORT:
+                files[f] = dvc.api.read(f, repo=str(ROOT), rev=commit, mode="rb")
+                path = folder / f
+                path.parent.mkdir(parents=True, exist_ok=True)
+                path.write_bytes(files[f])
+            with tempfile.TemporaryDirectory() as tmp:
+                path = Path(tmp) / "params.yaml"
+                path.write_text(dvc.api.read("params.yaml", repo=str(ROOT), rev=commit))
+                params = load_params(path)
+            seed_kinds = {params.explore.room_kind(r, params.scenes)
+                          for r in params.dataset.train_rooms}
+            train_kinds |= seed_kinds
+            report = json.loads(files["eval/exploration/metrics.json"])
+            parent = subprocess.run(["git", "rev-parse", f"{commit}^"], cwd=ROOT, check=True,
+                                    capture_output=True, text=True).stdout.strip()
+            per_seed[str(seed)] = {
+                "experiment_commit": commit, "baseline": parent,
+                "train_kinds": sorted(seed_kinds), **seed_summary(
+                    report, json.loads(files["eval/exploration/paired.json"])["paired"],
+                    json.loads(files["eval/exploration/validation/metrics.json"]), seed_kinds,
+                    json.loads(files["eval/exploration/timing.json"]))}
+            runs[str(seed)] = runs_of_coverage(dvc.api.read(
+                "eval/exploration/coverage.csv", repo=str(ROOT), rev=commit))
+            (folder / RUNS_CSV).write_text(runs_csv(runs[str(seed)]))
         kinds.update({room: kind for kind, e in report["by_kind"].items() if kind != POOLED
                       for room in e["rooms"]})
-    paired = paired_over_seeds(runs, {k: s["ours"] for k, s in per_seed.items()}, kinds)
+    paired = paired_over_seeds(runs, {k: s["ours"] for k, s in per_seed.items()}, kinds,
+                               aggregates=aggregates)
     sm = {"name": name, **({"recipe": recipe} if recipe else {}), "baseline": baseline,
           "wall_s": wall_s, "seeds": len(per_seed),
           "per_seed": per_seed, "over_seeds": over_seeds(per_seed),
           "strategies_over_seeds": strategies_over_seeds(per_seed),
-          "paired_over_seeds": paired, "targets": targets(paired, train_kinds)}
+          "paired_over_seeds": paired, "runs_missing": sorted(aggregates, key=int),
+          "targets": targets(paired, train_kinds)}
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "summary.json").write_text(json.dumps(sm, indent=2) + "\n")
     (out_dir / "summary.md").write_text(summary_markdown(sm))
@@ -532,7 +663,7 @@ def main(argv=None) -> None:
             return
     known = {k: v["experiment_commit"] for k, v in earlier.get("per_seed", {}).items()
              if int(k) not in args.seeds or args.export}
-    sm = export(args.name, seeds, baseline, args.out, wall, known, args.recipe)
+    sm = export(args.name, seeds, baseline, args.out, wall, known, args.recipe, earlier)
     print(json.dumps({"name": args.name, "seeds": seeds, "wall_s": sm["wall_s"],
                       "ours": {k: s["ours"] for k, s in sm["per_seed"].items()}}))
 

@@ -1,6 +1,7 @@
 """The benchmark configuration (scripts/benchmark.py): three disjoint room sets of the
 kinds the issue asks for, overrides that load, and the summary's figures by hand."""
 
+import json
 import shutil
 import sys
 from pathlib import Path
@@ -138,3 +139,94 @@ def test_paired_over_seeds_by_hand():
     assert t["auc_at_least_od2"]["pooled"]["met"]
     assert list(t["leave_one_kind_out_above_basegain"]) == ["h"]
     assert not t["leave_one_kind_out_above_basegain"]["h"]["final"]["met"]  # one room: no SE
+
+
+def test_runs_csv_round_trip():
+    """A seed's runs written to runs.csv read back to the same floats; a file of other
+    columns is an error naming it."""
+    runs = {("Count", "a", 3): (0.7, 1 / 3), ("M@r1", "b", 0): (0.123456789012345, 0.2)}
+    assert benchmark.read_runs_csv(benchmark.runs_csv(runs), "x/runs.csv") == runs
+    with pytest.raises(ValueError, match="x/runs.csv: columns"):
+        benchmark.read_runs_csv("strategy,room\nA,b\n", "x/runs.csv")
+
+
+def _random_runs(rng, ours, rooms, starts):
+    r = {}
+    for room in rooms:
+        shift = rng.normal(0, 0.05)  # a room's runs correlated: what the clustered SE sees
+        for start in starts:
+            base = rng.uniform(0.5, 0.9)
+            for b in benchmark.HANDMADE:
+                r[(b, room, start)] = (base, base * 0.8)
+            f = base + shift + rng.normal(0, 0.02)
+            r[(ours, room, start)] = (f, f * 0.8 + rng.normal(0, 0.01))
+    return r
+
+
+def test_a_seed_known_only_by_its_paired_figures_folds_into_the_pairing():
+    """Three seeds over the same rooms and starts. Seed 0 given by its own paired figures
+    (its runs gone) against all three seeds' runs: the mean, the per-run SE and the seeds'
+    spread are the same, and the room-clustered SE is the run-weighted mean of the parts'
+    SEs, never below the exact one; with three identical seeds the bound is exact."""
+    rng = np.random.default_rng(5)
+    rooms, starts = ["a", "b", "c", "d"], [0, 1, 2]
+    kinds = {"a": "p", "b": "p", "c": "h", "d": "h"}
+    ours = {"0": "M@r1", "1": "M@r2", "2": "M@r1"}
+    runs = {s: _random_runs(rng, ours[s], rooms, starts) for s in ours}
+    exact = benchmark.paired_over_seeds(runs, ours, kinds)
+    own0 = benchmark.paired_over_seeds({"0": runs["0"]}, ours, kinds)  # seed 0's paired.json
+    rest = benchmark.paired_over_seeds({k: runs[k] for k in ("1", "2")}, ours, kinds)
+    folded = benchmark.paired_over_seeds({k: runs[k] for k in ("1", "2")}, ours, kinds,
+                                         aggregates={"0": own0})
+    assert list(folded) == list(exact) == ["h", "p", "pooled"]
+    for kind in exact:
+        for b in benchmark.HANDMADE:
+            x, f = exact[kind][b], folded[kind][b]
+            assert (f["runs"], f["rooms"], f["seeds"]) == (x["runs"], x["rooms"], x["seeds"])
+            assert f["se_rooms_bound"] and "se_rooms_bound" not in x
+            for m in ("final", "auc"):
+                assert f[f"{m}_mean"] == pytest.approx(x[f"{m}_mean"], abs=2e-6)
+                assert f[f"{m}_se"] == pytest.approx(x[f"{m}_se"], abs=2e-6)
+                assert f[f"{m}_seed_std"] == pytest.approx(x[f"{m}_seed_std"], abs=2e-6)
+                bound = (own0[kind][b][f"{m}_se_rooms"] + 2 * rest[kind][b][f"{m}_se_rooms"]) / 3
+                assert f[f"{m}_se_rooms"] == pytest.approx(bound, abs=2e-6)
+                assert f[f"{m}_se_rooms"] >= x[f"{m}_se_rooms"] - 1e-6
+    assert folded["pooled"]["Count"]["auc_se_rooms"] > exact["pooled"]["Count"]["auc_se_rooms"] + 1e-4
+    same = {s: runs["0"] for s in ("0", "1", "2")}
+    one = {s: "M@r1" for s in same}
+    exact = benchmark.paired_over_seeds(same, one, kinds)
+    folded = benchmark.paired_over_seeds({k: same[k] for k in ("1", "2")}, one, kinds,
+                                         aggregates={"0": own0})
+    assert folded["pooled"]["Count"]["auc_se_rooms"] == pytest.approx(
+        exact["pooled"]["Count"]["auc_se_rooms"], abs=2e-6)
+    short = {kind: {b: {**e, "runs": e["runs"] - 1} for b, e in v.items()} for kind, v in own0.items()}
+    with pytest.raises(ValueError, match="different runs"):
+        benchmark.paired_over_seeds({k: runs[k] for k in ("1", "2")}, ours, kinds,
+                                    aggregates={"0": short})
+
+
+def test_export_rebuilds_a_seed_whose_experiment_is_gone(tmp_path):
+    """The tracked record alone (summary.json and seed_0/, its experiment commit not in
+    this clone): the summary is rebuilt from them, seed 0's pairing is its own paired
+    figures, its train kinds are the test kinds it did not leave out."""
+    src = ROOT / "eval" / "benchmark" / "soft"
+    earlier = json.loads((src / "summary.json").read_text())
+    entry = earlier["per_seed"]["0"]
+    out = tmp_path / "soft"
+    (out / "seed_0").mkdir(parents=True)
+    shutil.copytree(src / "seed_0" / "eval", out / "seed_0" / "eval")
+    gone = "0" * 40
+    sm = benchmark.export("benchmark-soft", [0], gone, out, {"0": 1.0}, {"0": gone}, "soft",
+                          {"per_seed": {"0": {**entry, "experiment_commit": gone}}})
+    assert sm["runs_missing"] == ["0"]
+    assert benchmark.train_kinds_of(entry) == {"procedural"}
+    for kind, vs in entry["ours_vs"].items():
+        for b in benchmark.HANDMADE:
+            got = sm["paired_over_seeds"][kind][b]
+            assert got["auc_mean"] == pytest.approx(vs[b]["auc_mean"], abs=1e-6)
+            assert got["auc_se_rooms"] == pytest.approx(vs[b]["auc_se_rooms"], abs=1e-6)
+    assert set(sm["targets"]["leave_one_kind_out_above_basegain"]) == {"procedural_house",
+                                                                      "mesh_house"}
+    assert "≤" in (out / "summary.md").read_text()
+    with pytest.raises(SystemExit, match="has no entry"):
+        benchmark.export("benchmark-soft", [0], gone, out, {}, {"0": gone}, "soft", {})
