@@ -49,8 +49,9 @@ commits) into ``eval/benchmark/`` (tracked): per seed the test and validation re
 and its runs (``runs.csv``), and ``summary.json`` / ``summary.md`` with the quality
 figures per seed and their mean and spread over seeds; the seeds of an earlier summary
 are kept (run ``SEEDS=1`` after ``SEEDS=0`` and the summary holds both), from the
-tracked record alone when their experiments are not in the clone (``export``). ``--dry`` prints the overrides and checks them
-(``nbv.common.config.load_params``) without running anything. The last line printed is
+tracked record alone when their experiments are not in the clone (``export``).
+``--dry`` prints the overrides and checks them (``nbv.common.config.load_params``)
+without running anything. The last line printed is
 one line of JSON.
 
 On a Dask cluster (``cluster.scheduler``, docs/scaling.md) the renders, samples and
@@ -301,45 +302,48 @@ def read_runs_csv(text: str, where: str) -> dict[tuple[str, str, int], tuple[flo
     return {(s, room, int(start)): (float(f), float(a)) for s, room, start, f, a in rows}
 
 
-def _fold_aggregates(e: dict, diff: dict, per_seed: dict, aggregates: list[dict]) -> None:
+def _fold_aggregates(e: dict, diff: dict, per_seed: dict, known: list[tuple[int, frozenset]],
+                     aggregates: list[dict]) -> None:
     """Fold seeds known only by their own paired figures (``aggregates``: entries of
     ``seed_summary``'s ``ours_vs``: runs, rooms, mean, per-run SE and room-clustered SE)
     into ``e``, the pairing of the seeds whose runs are known (``diff``: their
-    differences). Every seed runs the same (room, start) set, so the combined
-    cluster-robust residual of a room is the sum of the seeds' own (the seeds' mean
-    shifts cancel within a room): the combined room-clustered SE is at most the
-    run-weighted mean of the parts' (``se_rooms_bound``), the mean and the per-run SE are
-    exact."""
+    differences; ``known``: each such seed's run count and rooms). Every seed must run
+    the same (room, start) set (checked on the counts and the known seeds' rooms): then
+    the combined cluster-robust residual of a room is the sum of the seeds' own (the
+    seeds' mean shifts cancel within a room), so the combined room-clustered SE is at
+    most the run-weighted mean of the parts' (``se_rooms_bound``), and the mean and the
+    per-run SE are those of all the runs (to the six decimals the figures are kept to)."""
     from nbv.explore.simulate import clustered_standard_error, standard_error
 
-    parts = []  # (runs, rooms, {metric: (mean, se, se_rooms)})
-    if e["runs"]:
-        parts.append((e["runs"], e["rooms"],
-                      {m: (float(np.mean(diff[m])), standard_error(diff[m]),
-                           clustered_standard_error(diff[m], e["_rooms"]))
-                       for m in ("final", "auc")}))
-        per = {e["runs"] // e["seeds"], *(a["runs"] for a in aggregates)}
-        if e["runs"] % e["seeds"] or len(per) > 1:
-            raise ValueError("seeds with different runs cannot be paired over seeds")
+    counts = {k for k, _ in known} | {a["runs"] for a in aggregates}
+    rooms = ({len({room for room, _ in r}) for _, r in known}
+             | {a["rooms"] for a in aggregates})
+    if len(counts) > 1 or len(rooms) > 1 or len({r for _, r in known}) > 1:
+        raise ValueError("seeds with different runs (rooms or starts) cannot be paired over "
+                         f"seeds: runs per seed {sorted(counts)}, rooms {sorted(rooms)}")
+    parts = []  # (runs, {metric: (mean, per-run se, clustered se)})
+    if known:
+        parts.append((e["runs"], {m: (float(np.mean(diff[m])), standard_error(diff[m]),
+                                      clustered_standard_error(diff[m], e["_rooms"]))
+                                  for m in ("final", "auc")}))
     for a in aggregates:
-        parts.append((a["runs"], a["rooms"], {m: (a[f"{m}_mean"], a[f"{m}_se"], a[f"{m}_se_rooms"])
-                                              for m in ("final", "auc")}))
+        parts.append((a["runs"], {m: (a[f"{m}_mean"], a[f"{m}_se"], a[f"{m}_se_rooms"])
+                                  for m in ("final", "auc")}))
         for m in ("final", "auc"):
             per_seed[m].append(a[f"{m}_mean"])
-    if len({rooms for _, rooms, _ in parts}) > 1:
-        raise ValueError("seeds with different rooms cannot be paired over seeds")
-    n = sum(k for k, _, _ in parts)
-    e.update(runs=n, rooms=parts[0][1], seeds=len(per_seed["final"]), se_rooms_bound=True)
+    n = sum(k for k, _ in parts)
+    e.update(runs=n, rooms=rooms.pop(), seeds=len(per_seed["final"]), se_rooms_bound=True)
     for m in ("final", "auc"):
-        mean = sum(k * f[m][0] for k, _, f in parts) / n
-        # the per-run SE: the parts' sums of squares about the combined mean
-        ss = sum((k - 1) * (f[m][1] or 0.0) ** 2 * k + k * (f[m][0] - mean) ** 2
-                 for k, _, f in parts)
-        se_rooms = [f[m][2] for _, _, f in parts]
+        mean = sum(k * f[m][0] for k, f in parts) / n
+        # the per-run SE: the parts' sums of squares about the combined mean (a part of
+        # one run has no SE and no spread of its own)
+        ss = sum((k - 1) * k * (f[m][1] or 0.0) ** 2 + k * (f[m][0] - mean) ** 2
+                 for k, f in parts)
+        se_rooms = [f[m][2] for _, f in parts]
         e[f"{m}_mean"] = round(mean, 6)
         e[f"{m}_se"] = round(float(np.sqrt(ss / (n - 1) / n)), 6) if n > 1 else None
         e[f"{m}_se_rooms"] = (None if None in se_rooms else
-                              round(sum(k * s for (k, _, _), s in zip(parts, se_rooms)) / n, 6))
+                              round(sum(k * s for (k, _), s in zip(parts, se_rooms)) / n, 6))
 
 
 def paired_over_seeds(runs: dict[str, dict], ours: dict[str, str], kinds: dict[str, str],
@@ -358,12 +362,12 @@ def paired_over_seeds(runs: dict[str, dict], ours: dict[str, str], kinds: dict[s
 
     aggregates = aggregates or {}
     out: dict[str, dict[str, dict]] = {}
-    known_kinds = set(kinds.values()) | {k for a in aggregates.values() for k in a} - {POOLED}
+    known_kinds = set(kinds.values()) | ({k for a in aggregates.values() for k in a} - {POOLED})
     for kind in [*sorted(known_kinds), POOLED]:
         out[kind] = {}
         for b in against:
             diff = {"final": [], "auc": []}
-            rooms, per_seed = [], {"final": [], "auc": []}
+            rooms, per_seed, known = [], {"final": [], "auc": []}, []
             for seed, r in runs.items():
                 keys = [(room, start) for (s, room, start) in r
                         if s == ours[seed] and (kind == POOLED or kinds.get(room) == kind)
@@ -375,13 +379,18 @@ def paired_over_seeds(runs: dict[str, dict], ours: dict[str, str], kinds: dict[s
                     diff[m] += d
                     per_seed[m].append(float(np.mean(d)))
                 rooms += [k[0] for k in keys]
-            parts = [a[kind][b] for a in aggregates.values() if b in a.get(kind, {})]
+                known.append((len(keys), frozenset(keys)))
+            parts = {k: a[kind][b] for k, a in aggregates.items() if b in a.get(kind, {})}
             if not rooms and not parts:
                 continue
             e = {"runs": len(rooms), "rooms": len(set(rooms)), "seeds": len(per_seed["final"])}
-            if parts:
+            if aggregates:
+                if len(known) != len(runs) or len(parts) != len(aggregates):
+                    lacking = sorted(set(aggregates) - set(parts)) or "a seed with runs"
+                    raise ValueError(f"{kind}/{b}: not every seed has this pairing "
+                                     f"(missing in {lacking})")
                 e["_rooms"] = rooms
-                _fold_aggregates(e, diff, per_seed, parts)
+                _fold_aggregates(e, diff, per_seed, known, list(parts.values()))
                 del e["_rooms"]
             else:
                 for m in ("final", "auc"):
@@ -408,7 +417,7 @@ def targets(paired: dict[str, dict[str, dict]], train_kinds: set[str]) -> dict[s
         mean, se = e[f"{m}_mean"], e[f"{m}_se_rooms"]
         beyond = se is not None and mean > 2 * se
         return {"mean": mean, "se_rooms": se, "met": bool(mean >= 0 if at_least else beyond),
-                "beyond_2se": bool(beyond)}
+                "beyond_2se": bool(beyond), "se_rooms_bound": bool(e.get("se_rooms_bound"))}
 
     pooled = paired[POOLED]
     out = {"final_above_basegain": judge(pooled["BaseGain"], "final"),
@@ -495,24 +504,26 @@ def summary_markdown(sm: dict) -> str:
         missing = sm.get("runs_missing") or []
         if missing:
             lines[-1] += (
-                f" The runs of seed {', '.join(missing)} are not in this record (its "
-                "experiment's DVC outputs are gone): it enters by its own paired figures, so "
-                "the means and per-run SEs are exact and a clustered SE marked ≤ is an upper "
-                "bound (the run-weighted mean of the parts' clustered SEs: every seed runs "
-                "the same rooms and starts, so a room's residuals over seeds add up).")
+                f" The runs of seed(s) {', '.join(missing)} are not in this record (no "
+                "runs.csv; the experiment's outputs are gone): each enters by its own paired "
+                "figures, so the means and per-run SEs are those of all the runs and a "
+                "clustered SE marked ≤ is an upper bound (the run-weighted mean of the parts' "
+                "clustered SEs: every seed runs the same rooms and starts, so a room's "
+                "residuals over seeds add up).")
         lines += ["", "| kind | vs | runs | final | SE | seed std | AUC | SE | seed std |",
                   "|---|---|---|---|---|---|---|---|---|"]
         for kind, vs in sm["paired_over_seeds"].items():
             for b, e in vs.items():
-                le = "≤ " if e.get("se_rooms_bound") else ""
+                le = {m: "≤ " if e.get("se_rooms_bound") and e[f"{m}_se_rooms"] is not None
+                      else "" for m in ("final", "auc")}
                 lines.append(f"| {kind} | {b} | {e['runs']} | {_f(e['final_mean'])} | "
-                             f"{le}{_f(e['final_se_rooms'])} | {_f(e['final_seed_std'])} | "
-                             f"{_f(e['auc_mean'])} | {le}{_f(e['auc_se_rooms'])} | "
+                             f"{le['final']}{_f(e['final_se_rooms'])} | "
+                             f"{_f(e['final_seed_std'])} | {_f(e['auc_mean'])} | "
+                             f"{le['auc']}{_f(e['auc_se_rooms'])} | "
                              f"{_f(e['auc_seed_std'])} |")
         t = sm["targets"]
-        sep = "; SE ≤" if missing else " ±"
-
         def line(what, j):
+            sep = "; SE ≤" if j.get("se_rooms_bound") and j["se_rooms"] is not None else " ±"
             return (f"- {what}: **{'met' if j['met'] else 'missed'}** "
                     f"({j['mean']:+.3f}{sep} {_f(j['se_rooms'])})")
         lines += ["", "Targets (above: by more than 2 room-clustered SE):", "",
@@ -566,6 +577,9 @@ def export(name: str, seeds: list[int], baseline: str, out_dir: Path,
                                  f"this clone and {out_dir / 'summary.json'} has no entry for it")
             per_seed[str(seed)] = entry
             train_kinds |= train_kinds_of(entry)
+            if not (folder / "eval/exploration/metrics.json").is_file():
+                raise SystemExit(f"error: seed {seed}: experiment commit {commit[:7]} is not in "
+                                 f"this clone and {folder} lacks its exported report")
             report = json.loads((folder / "eval/exploration/metrics.json").read_text())
             if (folder / RUNS_CSV).is_file():
                 runs[str(seed)] = read_runs_csv((folder / RUNS_CSV).read_text(), str(folder / RUNS_CSV))

@@ -203,6 +203,15 @@ def test_a_seed_known_only_by_its_paired_figures_folds_into_the_pairing():
     with pytest.raises(ValueError, match="different runs"):
         benchmark.paired_over_seeds({k: runs[k] for k in ("1", "2")}, ours, kinds,
                                     aggregates={"0": short})
+    with pytest.raises(ValueError, match="different runs"):  # two seeds by their figures
+        benchmark.paired_over_seeds({}, ours, kinds, aggregates={"0": own0, "1": short})
+    fewer = {"1": {k: v for k, v in runs["1"].items() if k[2] != 2}}  # a start fewer
+    with pytest.raises(ValueError, match="different runs"):
+        benchmark.paired_over_seeds(fewer, ours, kinds, aggregates={"0": own0})
+    no_h = {kind: v for kind, v in own0.items() if kind != "h"}
+    with pytest.raises(ValueError, match="h/Random: not every seed"):
+        benchmark.paired_over_seeds({k: runs[k] for k in ("1", "2")}, ours, kinds,
+                                    aggregates={"0": no_h})
 
 
 def test_export_rebuilds_a_seed_whose_experiment_is_gone(tmp_path):
@@ -228,5 +237,20 @@ def test_export_rebuilds_a_seed_whose_experiment_is_gone(tmp_path):
     assert set(sm["targets"]["leave_one_kind_out_above_basegain"]) == {"procedural_house",
                                                                       "mesh_house"}
     assert "≤" in (out / "summary.md").read_text()
+    # a second rebuilt seed whose runs are tracked (runs.csv) joins by its runs
+    report = json.loads((src / "seed_0" / "eval/exploration/metrics.json").read_text())
+    rooms = [r for k, e in report["by_kind"].items() if k != "pooled" for r in e["rooms"]]
+    runs = {(s, room, start): (0.9 if s == entry["ours"] else 0.8, 0.7)
+            for s in (entry["ours"], *benchmark.HANDMADE) for room in rooms
+            for start in report["starts"]}
+    shutil.copytree(out / "seed_0", out / "seed_1")
+    (out / "seed_1" / benchmark.RUNS_CSV).write_text(benchmark.runs_csv(runs))
+    sm = benchmark.export("benchmark-soft", [0, 1], gone, out, {}, {"0": gone, "1": gone},
+                          "soft", {"per_seed": {"0": entry, "1": entry}})
+    assert sm["runs_missing"] == ["0"]
+    pooled = sm["paired_over_seeds"]["pooled"]["Count"]
+    assert (pooled["runs"], pooled["seeds"]) == (2 * entry["ours_vs"]["pooled"]["Count"]["runs"], 2)
+    assert pooled["final_mean"] == pytest.approx(
+        (entry["ours_vs"]["pooled"]["Count"]["final_mean"] + 0.1) / 2, abs=1e-6)
     with pytest.raises(SystemExit, match="has no entry"):
         benchmark.export("benchmark-soft", [0], gone, out, {}, {"0": gone}, "soft", {})
