@@ -14,7 +14,7 @@
 # make benchmark [SEEDS="0 1 2"] : the benchmark that can tell (docs/results-benchmark.md):
 #              training, validation and test rooms of three kinds, three DAgger rounds with
 #              soft targets (RECIPE=value: value targets), ours chosen on validation; one DVC
-#              experiment per seed, results in eval/benchmark/<recipe>/ (about 1.5 h a seed
+#              experiment per seed, results in eval/benchmark/<recipe>/ (about 50 min a seed
 #              from an empty cache on a 2-core machine)
 PYTHON ?= python3
 JOBS   ?= 1
