@@ -51,8 +51,7 @@ figures per seed and their mean and spread over seeds; the seeds of an earlier s
 are kept (run ``SEEDS=1`` after ``SEEDS=0`` and the summary holds both), from the
 tracked record alone when their experiments are not in the clone (``export``).
 ``--dry`` prints the overrides and checks them (``nbv.common.config.load_params``)
-without running anything. The last line printed is
-one line of JSON.
+without running anything. The last line printed is one line of JSON.
 
 On a Dask cluster (``cluster.scheduler``, docs/scaling.md) the renders, samples and
 exploration runs of the experiment spread over its workers: pass
@@ -302,12 +301,13 @@ def read_runs_csv(text: str, where: str) -> dict[tuple[str, str, int], tuple[flo
     return {(s, room, int(start)): (float(f), float(a)) for s, room, start, f, a in rows}
 
 
-def _fold_aggregates(e: dict, diff: dict, per_seed: dict, known: list[tuple[int, frozenset]],
-                     aggregates: list[dict]) -> None:
+def _fold_aggregates(e: dict, diff: dict, rooms: list[str], per_seed: dict,
+                     known: list[tuple[int, frozenset]], aggregates: list[dict]) -> None:
     """Fold seeds known only by their own paired figures (``aggregates``: entries of
     ``seed_summary``'s ``ours_vs``: runs, rooms, mean, per-run SE and room-clustered SE)
     into ``e``, the pairing of the seeds whose runs are known (``diff``: their
-    differences; ``known``: each such seed's run count and rooms). Every seed must run
+    differences, ``rooms``: each difference's room; ``known``: each such seed's run
+    count and (room, start) keys). Every seed must run
     the same (room, start) set (checked on the counts and the known seeds' rooms): then
     the combined cluster-robust residual of a room is the sum of the seeds' own (the
     seeds' mean shifts cancel within a room), so the combined room-clustered SE is at
@@ -316,15 +316,15 @@ def _fold_aggregates(e: dict, diff: dict, per_seed: dict, known: list[tuple[int,
     from nbv.explore.simulate import clustered_standard_error, standard_error
 
     counts = {k for k, _ in known} | {a["runs"] for a in aggregates}
-    rooms = ({len({room for room, _ in r}) for _, r in known}
-             | {a["rooms"] for a in aggregates})
-    if len(counts) > 1 or len(rooms) > 1 or len({r for _, r in known}) > 1:
+    n_rooms = ({len({room for room, _ in r}) for _, r in known}
+               | {a["rooms"] for a in aggregates})
+    if len(counts) > 1 or len(n_rooms) > 1 or len({r for _, r in known}) > 1:
         raise ValueError("seeds with different runs (rooms or starts) cannot be paired over "
-                         f"seeds: runs per seed {sorted(counts)}, rooms {sorted(rooms)}")
+                         f"seeds: runs per seed {sorted(counts)}, rooms {sorted(n_rooms)}")
     parts = []  # (runs, {metric: (mean, per-run se, clustered se)})
     if known:
         parts.append((e["runs"], {m: (float(np.mean(diff[m])), standard_error(diff[m]),
-                                      clustered_standard_error(diff[m], e["_rooms"]))
+                                      clustered_standard_error(diff[m], rooms))
                                   for m in ("final", "auc")}))
     for a in aggregates:
         parts.append((a["runs"], {m: (a[f"{m}_mean"], a[f"{m}_se"], a[f"{m}_se_rooms"])
@@ -332,7 +332,7 @@ def _fold_aggregates(e: dict, diff: dict, per_seed: dict, known: list[tuple[int,
         for m in ("final", "auc"):
             per_seed[m].append(a[f"{m}_mean"])
     n = sum(k for k, _ in parts)
-    e.update(runs=n, rooms=rooms.pop(), seeds=len(per_seed["final"]), se_rooms_bound=True)
+    e.update(runs=n, rooms=n_rooms.pop(), seeds=len(per_seed["final"]), se_rooms_bound=True)
     for m in ("final", "auc"):
         mean = sum(k * f[m][0] for k, f in parts) / n
         # the per-run SE: the parts' sums of squares about the combined mean (a part of
@@ -389,9 +389,7 @@ def paired_over_seeds(runs: dict[str, dict], ours: dict[str, str], kinds: dict[s
                     lacking = sorted(set(aggregates) - set(parts)) or "a seed with runs"
                     raise ValueError(f"{kind}/{b}: not every seed has this pairing "
                                      f"(missing in {lacking})")
-                e["_rooms"] = rooms
-                _fold_aggregates(e, diff, per_seed, known, list(parts.values()))
-                del e["_rooms"]
+                _fold_aggregates(e, diff, rooms, per_seed, known, list(parts.values()))
             else:
                 for m in ("final", "auc"):
                     e[f"{m}_mean"] = round(float(np.mean(diff[m])), 6)
@@ -522,6 +520,7 @@ def summary_markdown(sm: dict) -> str:
                              f"{le['auc']}{_f(e['auc_se_rooms'])} | "
                              f"{_f(e['auc_seed_std'])} |")
         t = sm["targets"]
+
         def line(what, j):
             sep = "; SE ≤" if j.get("se_rooms_bound") and j["se_rooms"] is not None else " ±"
             return (f"- {what}: **{'met' if j['met'] else 'missed'}** "
